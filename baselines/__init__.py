@@ -1,0 +1,1 @@
+"""Baselines of the MMFP paper, each behind the one interface (see mmfp.interface)."""

@@ -1,0 +1,102 @@
+"""Stage 2 of MMFP: a text embedding network h and a latent velocity field v, trained jointly.
+
+Loss over pairs (z_i, c_i) of demo codes and text vectors:
+    E_{s, z_0} |v_s(z_s, h(c_i)) - (z_i - z_0)|^2 + gamma * |h(c_i) - h(c~_ik)|^2,
+z_s = (1 - s) z_0 + s z_i, over training paraphrases c~_ik of c_i. Pure maths on tensors; the
+Lightning method that owns these networks is :class:`mmfp.primitive.MMFP`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from mmfp.errors import MMFPError
+from mmfp.flow import SOLVERS, integrate, straight_path
+from mmfp.interface import MethodConfig
+from mmfp.nets import TimeConditionedMLP, mlp
+
+
+@dataclass
+class LatentFlowConfig(MethodConfig):
+    text_dim: int = 3  # p: size of tau = h(c)
+    text_hidden: tuple[int, ...] = (128, 64)
+    velocity_hidden: tuple[int, ...] = (256, 256, 256)
+    gamma: float = 1.0
+    batch_size: int = 256
+    paraphrase_batch: int = 128
+    paraphrase_condition_prob: float = 0.0  # also condition the flow loss on paraphrases (0 = paper)
+    text_norm: str = "none"  # "none" (paper) or "sphere": tau / |tau|
+    solver: str = "midpoint"
+    ode_steps: int = 20
+    rtol: float = 1e-5
+    atol: float = 1e-5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.solver not in SOLVERS:
+            raise MMFPError(f"latent flow solver {self.solver!r} unknown; choose one of {SOLVERS}")
+        if self.text_norm not in ("none", "sphere"):
+            raise MMFPError("text_norm must be 'none' or 'sphere'")
+        if self.gamma < 0 or self.text_dim < 1 or self.ode_steps < 1:
+            raise MMFPError("gamma must be >= 0, text_dim and ode_steps >= 1")
+
+
+class TextEmbedding(nn.Module):
+    """h: Sentence-BERT vector (B, c) -> tau (B, p)."""
+
+    def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, norm: str = "none") -> None:
+        super().__init__()
+        self.net = mlp(in_dim, hidden, out_dim)
+        self.norm = norm
+
+    def forward(self, c: torch.Tensor) -> torch.Tensor:
+        tau = self.net(c)
+        if self.norm == "sphere":
+            tau = tau / torch.linalg.norm(tau, dim=-1, keepdim=True).clamp_min(1e-6)
+        return tau
+
+
+class LatentFlow(nn.Module):
+    """h and v_s(z, tau) with the flow matching loss and ODE sampling, on normalised latents."""
+
+    def __init__(self, latent_dim: int, text_in_dim: int, cfg: LatentFlowConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.latent_dim = latent_dim
+        self.h = TextEmbedding(text_in_dim, cfg.text_hidden, cfg.text_dim, cfg.text_norm)
+        self.v = TimeConditionedMLP(latent_dim, cfg.text_dim, cfg.velocity_hidden, latent_dim)
+
+    def loss(
+        self,
+        z: torch.Tensor,
+        c: torch.Tensor,
+        c_anchor: torch.Tensor,
+        c_para: torch.Tensor,
+        generator: torch.Generator | None = None,
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """z (B, m) target codes, c (B, c_dim) their texts; c_anchor, c_para (K, c_dim) text/paraphrase pairs."""
+        z0 = torch.randn(z.shape, generator=generator)
+        s = torch.rand(z.shape[0], generator=generator)
+        z_s, target = straight_path(z0, z, s)
+        fm = ((self.v(z_s, self.h(c), s) - target) ** 2).sum(-1).mean()
+        if self.cfg.gamma > 0 and c_para.shape[0] > 0:
+            reg = ((self.h(c_anchor) - self.h(c_para)) ** 2).sum(-1).mean()
+        else:
+            reg = torch.zeros(())
+        return fm + self.cfg.gamma * reg, {"flow_matching": fm.detach(), "text_reg": reg.detach()}
+
+    @torch.no_grad()
+    def sample(self, tau: torch.Tensor, z0: torch.Tensor, return_path: bool = False) -> torch.Tensor:
+        """tau (B, p), z0 (B, m) -> z1 (B, m) (or the path (steps + 1, B, m))."""
+        return integrate(
+            lambda z, s: self.v(z, tau, s),
+            z0,
+            method=self.cfg.solver,
+            steps=self.cfg.ode_steps,
+            rtol=self.cfg.rtol,
+            atol=self.cfg.atol,
+            return_path=return_path,
+        )

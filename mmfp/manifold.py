@@ -1,0 +1,89 @@
+"""The motion manifold: an autoencoder g: X -> R^m, f: R^m -> X (stage 1 of MMFP).
+
+Loss (per batch of demonstrations x_i):
+    mean_i d^2(x_i, f(g(x_i))) + eta * mean_i |g(x_i)|^2 + delta * mean_z E(f)(z),
+with E(f)(z) = sum_t |f^{t+1}(z) - f^t(z)|^2 taken at extrapolated mix-ups
+z = a g(x_i) + (1 - a) g(x_j), a ~ U[a_low, a_high]. d^2 and E use the protocol metric
+(SE(3): 20 |log(R^T R')|^2 + |p - p'|^2 per step; R^n: squared error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from mmfp.geometry import smoothness_energy, trajectory_distance_sq
+from mmfp.interface import LossModule, MethodConfig, TaskSpec, register_module
+from mmfp.nets import mlp
+from mmfp.representation import TrajectoryCoordinates
+
+
+@dataclass
+class ManifoldConfig(MethodConfig):
+    latent_dim: int = 3
+    encoder_hidden: tuple[int, ...] = (512, 256, 128)
+    decoder_hidden: tuple[int, ...] = (128, 256, 512)
+    eta: float = 1e-4
+    delta: float = 1e-2
+    mixup_low: float = -0.4
+    mixup_high: float = 1.4
+    n_mixup: int = 64
+    input_noise: float = 0.0  # Gaussian noise on normalised encoder inputs (denoising), 0 = off
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        from mmfp.errors import MMFPError
+
+        if self.latent_dim < 1:
+            raise MMFPError("manifold.latent_dim must be >= 1")
+        if self.eta < 0 or self.delta < 0:
+            raise MMFPError("manifold.eta and manifold.delta must be >= 0")
+        if not self.mixup_low < self.mixup_high:
+            raise MMFPError("manifold.mixup_low must be < mixup_high")
+
+
+@register_module
+class MotionManifold(LossModule):
+    """Encoder g and decoder f over normalised flat trajectory coordinates."""
+
+    name = "manifold"
+    config_cls = ManifoldConfig
+
+    def __init__(self, config: ManifoldConfig, spec: TaskSpec) -> None:
+        super().__init__(config, spec)
+        self.coords = TrajectoryCoordinates(spec.space, spec.T, spec.q_shape)
+        D = self.coords.dim
+        self.encoder = mlp(D, config.encoder_hidden, config.latent_dim)
+        self.decoder = mlp(config.latent_dim, config.decoder_hidden, D)
+
+    def setup_data(self, data: dict[str, Any]) -> None:
+        self.coords.fit(data["x"])
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """g: (N, T, *Q) -> (N, m)."""
+        return self.encoder(self.coords.to_flat(x))
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """f: (N, m) -> (N, T, *Q) in data units."""
+        return self.coords.from_flat(self.decoder(z))
+
+    def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        cfg: ManifoldConfig = self.config
+        gen = batch.get("generator")
+        x = batch["x"]
+        flat = self.coords.to_flat(x)
+        if cfg.input_noise > 0 and self.training:
+            flat = flat + cfg.input_noise * torch.randn(flat.shape, generator=gen)
+        z = self.encoder(flat)
+        recon = trajectory_distance_sq(self.coords.from_flat(self.decoder(z)), x, self.spec.space).mean()
+        latent_norm = (z**2).sum(-1).mean()
+        n = x.shape[0]
+        i = torch.randint(0, n, (cfg.n_mixup,), generator=gen)
+        j = torch.randint(0, n, (cfg.n_mixup,), generator=gen)
+        a = cfg.mixup_low + (cfg.mixup_high - cfg.mixup_low) * torch.rand(cfg.n_mixup, 1, generator=gen)
+        z_mix = a * z[i] + (1 - a) * z[j]
+        energy = smoothness_energy(self.decode(z_mix), self.spec.space).mean()
+        loss = recon + cfg.eta * latent_norm + cfg.delta * energy
+        return loss, {"recon": recon.detach(), "latent_norm": latent_norm.detach(), "energy": energy.detach()}

@@ -1,0 +1,131 @@
+"""MMFP: a frozen motion manifold (g, f) plus a text-conditioned latent flow (h, v).
+
+Registered as ``mmfp`` and ``mmfp_noreg`` (the same with gamma = 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any, Sequence
+
+import torch
+
+from mmfp.interface import MotionMethod, TaskSpec, register
+from mmfp.latent_flow import LatentFlow, LatentFlowConfig
+from mmfp.manifold import ManifoldConfig, MotionManifold
+
+
+@register
+class MMFP(MotionMethod):
+    """Motion Manifold Flow Primitive. ``sample`` encodes each text once, integrates the latent ODE
+    from N(0, I), un-normalises the latents and decodes them with f."""
+
+    name = "mmfp"
+    config_cls = LatentFlowConfig
+    needs_manifold = True
+
+    def __init__(self, config: LatentFlowConfig, spec: TaskSpec, manifold: MotionManifold) -> None:
+        super().__init__(config, spec)
+        self.manifold = manifold
+        self.manifold.requires_grad_(False)
+        m = manifold.config.latent_dim
+        self.flow = LatentFlow(m, spec.text_dim, config)
+        self.register_buffer("z_mean", torch.zeros(m))
+        self.register_buffer("z_std", torch.ones(m))
+
+    @classmethod
+    def adjust_config(cls, config: LatentFlowConfig) -> LatentFlowConfig:
+        return config
+
+    # ---- data --------------------------------------------------------------------------------
+    def setup_data(self, data: dict[str, Any]) -> None:
+        """data: x (N, T, *Q) demos; pairs (P, 2) [demo, text index]; text_vecs (K, c);
+        para_vecs (Kp, c) and para_owner (Kp,) text index of each paraphrase."""
+        with torch.no_grad():
+            z = self.manifold.encode(data["x"])
+            self.z_mean.copy_(z.mean(0))
+            self.z_std.copy_(z.std(0).clamp_min(1e-4))
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        self.manifold.eval()  # frozen stage 1
+        return self
+
+    def normalised_codes(self, x: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return (self.manifold.encode(x) - self.z_mean) / self.z_std
+
+    def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        cfg: LatentFlowConfig = self.config
+        gen = batch.get("generator")
+        z_all = self.normalised_codes(batch["x"])
+        pairs = batch["pairs"]
+        pick = torch.randint(0, pairs.shape[0], (cfg.batch_size,), generator=gen)
+        demo, text = pairs[pick, 0], pairs[pick, 1]
+        c = batch["text_vecs"][text]
+        owner, para = batch["para_owner"], batch["para_vecs"]
+        if cfg.paraphrase_condition_prob > 0 and para.shape[0] > 0:
+            # optionally swap the conditioning text for one of its training paraphrases
+            swap = torch.rand(cfg.batch_size, generator=gen) < cfg.paraphrase_condition_prob
+            counts = batch["para_count"][text]
+            offs = batch["para_offset"][text]
+            k = (torch.rand(cfg.batch_size, generator=gen) * counts).long().clamp_max(counts - 1)
+            c = torch.where(swap[:, None] & (counts[:, None] > 0), para[(offs + k).clamp_max(para.shape[0] - 1)], c)
+        kp = torch.randint(0, max(para.shape[0], 1), (cfg.paraphrase_batch,), generator=gen)
+        c_anchor = batch["text_vecs"][owner[kp]] if para.shape[0] else para[:0]
+        c_para = para[kp] if para.shape[0] else para[:0]
+        return self.flow.loss(z_all[demo], c, c_anchor, c_para, generator=gen)
+
+    # ---- generation --------------------------------------------------------------------------
+    def text_embedding(self, texts: Sequence[str]) -> torch.Tensor:
+        """tau = h(c) for each text: (len(texts), p)."""
+        with torch.no_grad():
+            return self.flow.h(self.text_vectors(texts))
+
+    @torch.no_grad()
+    def sample_latent(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None,
+                      return_path: bool = False) -> torch.Tensor:
+        """Un-normalised latent samples (len(texts), n, m) (or paths (steps + 1, len(texts), n, m))."""
+        distinct = list(dict.fromkeys(texts))
+        tau_distinct = self.text_embedding(distinct)
+        tau = tau_distinct[[distinct.index(t) for t in texts]]
+        m = self.z_mean.shape[0]
+        z0 = torch.randn(len(texts) * n, m, generator=generator)
+        tau_rep = tau.repeat_interleave(n, dim=0)
+        z = self.flow.sample(tau_rep, z0, return_path=return_path)
+        z = z * self.z_std + self.z_mean
+        return z.reshape(*z.shape[:-2], len(texts), n, m)
+
+    @torch.no_grad()
+    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        z = self.sample_latent(texts, n, generator)
+        x = self.manifold.decode(z.reshape(-1, z.shape[-1]))
+        return x.reshape(len(texts), n, *x.shape[1:])
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        return self.manifold.encode(x)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        return self.manifold.decode(z)
+
+    # ---- checkpoints -------------------------------------------------------------------------
+    def extra_state(self) -> dict[str, Any]:
+        return {"manifold_config": asdict(self.manifold.config)}
+
+    @classmethod
+    def from_checkpoint_parts(cls, config: LatentFlowConfig, spec: TaskSpec, blob: dict[str, Any]) -> "MMFP":
+        raw = {k: tuple(v) if isinstance(v, list) else v for k, v in blob["extra"]["manifold_config"].items()}
+        manifold = MotionManifold(ManifoldConfig(**raw), spec)
+        return cls(config, spec, manifold)
+
+
+@register
+class MMFPNoReg(MMFP):
+    """MMFP without the paraphrase robustness term (gamma = 0)."""
+
+    name = "mmfp_noreg"
+
+    def __init__(self, config: LatentFlowConfig, spec: TaskSpec, manifold: MotionManifold) -> None:
+        from dataclasses import replace
+
+        super().__init__(replace(config, gamma=0.0), spec, manifold)

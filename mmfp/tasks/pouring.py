@@ -1,0 +1,166 @@
+"""SE(3) pouring: the paper's ten real bottle trajectories (5 directions x water/wine).
+
+Read in place from the configured folder (``tasks.pouring.data_dir``), never copied into git.
+``import_pouring`` converts the upstream pickles with an unpickler that only rebuilds NumPy arrays.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mmfp.errors import DataValidationError, MMFPError
+
+STYLES = ("water", "wine")
+DIRECTIONS = ("very left", "left", "middle", "right", "very right")
+
+
+def load_pouring_arrays(data_dir: Path, T: int, rotation_tolerance: float) -> tuple[np.ndarray, list[dict], list[list[str]]]:
+    """Read ``pouring.npz`` and ``texts.json``; validate; return (trajectories (N, T, 4, 4), attributes, texts).
+
+    The upstream loader right-multiplies each pose by a translation of ``offset``; we do the same.
+    """
+    npz_path, texts_path = data_dir / "pouring.npz", data_dir / "texts.json"
+    for p in (npz_path, texts_path):
+        if not p.exists():
+            raise MMFPError(
+                f"pouring data not found: {p}; set tasks.pouring.data_dir in params.yaml to the folder "
+                "holding pouring.npz and texts.json (or build them with `mmfp data import-pouring`)"
+            )
+    with np.load(npz_path, allow_pickle=False) as z:
+        traj = np.asarray(z["traj"], dtype=np.float64)
+        offset = np.asarray(z["offset"], dtype=np.float64) if "offset" in z else np.zeros((traj.shape[0], 3))
+        label = np.asarray(z["label"])
+    with open(texts_path) as fh:
+        entries = json.load(fh)
+    validate_pouring(traj, label, T, rotation_tolerance)
+    if len(entries) != traj.shape[0]:
+        raise DataValidationError(f"pouring: texts.json has {len(entries)} entries, pouring.npz {traj.shape[0]} demos")
+    shift = np.tile(np.eye(4), (traj.shape[0], 1, 1))
+    shift[:, :3, 3] = offset
+    traj = traj @ shift[:, None]
+    attributes = [{"style": STYLES[int(l[0])], "direction": DIRECTIONS[int(l[2]) - 1]} for l in label]
+    for i, (e, l) in enumerate(zip(entries, label)):
+        if list(e.get("label", [])) != [int(v) for v in l]:
+            raise DataValidationError(f"pouring: demo {i}: texts.json label {e.get('label')} != npz label {list(l)}")
+    return traj, attributes, [list(e["texts"]) for e in entries]
+
+
+def validate_pouring(traj: np.ndarray, label: np.ndarray, T: int, tol: float) -> None:
+    """Shapes, finite values, homogeneous last row, orthonormal rotations with det +1."""
+    if traj.ndim != 4 or traj.shape[1:] != (T, 4, 4):
+        raise DataValidationError(f"pouring: traj has shape {traj.shape}, expected (N, {T}, 4, 4)")
+    if label.shape != (traj.shape[0], 3):
+        raise DataValidationError(f"pouring: label has shape {label.shape}, expected ({traj.shape[0]}, 3)")
+    for i, x in enumerate(traj):
+        if not np.isfinite(x).all():
+            t = int(np.nonzero(~np.isfinite(x).reshape(T, -1).all(axis=1))[0][0])
+            raise DataValidationError(f"pouring: demo {i} step {t} has non-finite values")
+        R = x[:, :3, :3]
+        err = np.abs(R.transpose(0, 2, 1) @ R - np.eye(3)).max(axis=(1, 2))
+        if err.max() > tol:
+            t = int(err.argmax())
+            raise DataValidationError(
+                f"pouring: demo {i} step {t}: rotation not orthonormal (|R^T R - I| = {err[t]:.2e} > {tol:g})"
+            )
+        det = np.linalg.det(R)
+        if (det <= 0).any():
+            t = int(np.nonzero(det <= 0)[0][0])
+            raise DataValidationError(f"pouring: demo {i} step {t}: rotation has determinant {det[t]:.3f}, expected +1")
+        last = np.abs(x[:, 3, :] - np.array([0, 0, 0, 1.0])).max()
+        if last > 1e-8:
+            raise DataValidationError(f"pouring: demo {i}: last row of a pose is not [0 0 0 1]")
+        s, d = int(label[i, 0]), int(label[i, 2])
+        if s not in (0, 1) or not 1 <= d <= 5:
+            raise DataValidationError(f"pouring: demo {i}: label {list(label[i])} out of range (style 0/1, direction 1..5)")
+
+
+class NumpyOnlyUnpickler(pickle.Unpickler):
+    """An unpickler that rebuilds only NumPy arrays, dtypes and plain containers.
+
+    Anything else (os.system, builtins.eval, arbitrary classes) is refused before it is called.
+    """
+
+    ALLOWED = {
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "scalar"),
+        ("numpy", "ndarray"),
+        ("numpy", "dtype"),
+        ("numpy.core.numeric", "_frombuffer"),
+        ("numpy._core.numeric", "_frombuffer"),
+        ("builtins", "slice"),
+    }
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in self.ALLOWED:
+            return super().find_class(module, name)
+        raise MMFPError(
+            f"refusing to unpickle {module}.{name}: only NumPy arrays are allowed in pouring pickles "
+            "(the file may be malicious or not a pouring demo)"
+        )
+
+
+def safe_load_pickle(path: Path) -> Any:
+    with open(path, "rb") as fh:
+        data = fh.read()
+    try:
+        return NumpyOnlyUnpickler(io.BytesIO(data)).load()
+    except MMFPError as exc:
+        raise MMFPError(f"{path.name}: {exc}") from None
+    except Exception as exc:  # truncated or not a pickle
+        raise MMFPError(f"{path.name}: not a readable pickle ({type(exc).__name__}: {exc})") from None
+
+
+def import_pouring(raw_dir: Path, out_dir: Path, T: int = 480, rotation_tolerance: float = 1e-4) -> Path:
+    """Convert upstream ``raw/*.pkl`` files into ``pouring.npz`` + ``texts.json`` in ``out_dir``.
+
+    Files are ordered by direction, then water before wine (as ``<direction>_<style>_*.pkl``).
+    Nothing is written unless every file converts and validates.
+    """
+    files = sorted(Path(raw_dir).glob("*.pkl"), key=_pickle_sort_key)
+    if not files:
+        raise MMFPError(f"no .pkl files in {raw_dir}; point RAW_DIR at the folder with the upstream pickles")
+    keys = ("traj", "offset", "label", "bottle_idx", "mug_idx", "radius", "height")
+    cols: dict[str, list] = {k: [] for k in keys}
+    entries = []
+    for f in files:
+        d = safe_load_pickle(f)
+        if not isinstance(d, dict) or "traj" not in d or "label" not in d:
+            raise MMFPError(f"{f.name}: expected a dict with keys traj and label")
+        for k in keys:
+            if k in d:
+                cols[k].append(np.asarray(d[k]))
+            elif k == "offset":
+                cols[k].append(np.zeros(3))
+            else:
+                cols[k].append(np.asarray(np.nan))
+        entries.append({"file": f.name, "label": [int(v) for v in np.asarray(d["label"]).tolist()],
+                        "texts": [str(t) for t in d.get("text", [])]})
+    arrays = {k: np.stack(v) for k, v in cols.items()}
+    arrays["traj"] = arrays["traj"].astype(np.float64)
+    arrays["label"] = arrays["label"].astype(np.int64)
+    validate_pouring(arrays["traj"], arrays["label"], T, rotation_tolerance)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp_npz, tmp_json = out_dir / ".pouring.npz.tmp", out_dir / ".texts.json.tmp"
+    with open(tmp_npz, "wb") as fh:
+        np.savez(fh, **arrays)
+    tmp_json.write_text(json.dumps(entries, indent=1))
+    tmp_npz.replace(out_dir / "pouring.npz")
+    tmp_json.replace(out_dir / "texts.json")
+    return out_dir
+
+
+def _pickle_sort_key(p: Path) -> tuple:
+    parts = p.stem.split("_")
+    try:
+        return (int(parts[0]), parts[1] if len(parts) > 1 else "", p.name)
+    except ValueError:
+        return (10**9, "", p.name)

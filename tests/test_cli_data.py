@@ -1,0 +1,40 @@
+"""`mmfp data` commands: pictures, folders and clean errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from mmfp.cli import main
+
+
+@pytest.mark.parametrize("task", ["toy2d", "pouring"])
+def test_data_plot_writes_png(task, tmp_path):
+    out = tmp_path / f"{task}.png"
+    assert main(["data", "plot", "--task", task, "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_data_build_writes_folder(tmp_path):
+    out = tmp_path / "toy2d"
+    assert main(["data", "build", "--task", "toy2d", "--out", str(out)]) == 0
+    assert {p.name for p in out.iterdir()} == {"demos.npz", "texts.json", "demos.png"}
+
+
+def test_unknown_task_exit_code_2(capsys, tmp_path):
+    assert main(["data", "plot", "--task", "nope", "--out", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown task 'nope'" in err[0]
+
+
+def test_bad_override_exit_code_2(capsys, tmp_path):
+    assert main(["data", "plot", "--task", "toy2d", "--out", str(tmp_path / "x.png"), "--set", "tasks.toy2d.nokey=1"]) == 2
+    assert "unknown params key" in capsys.readouterr().err
+
+
+def test_console_script_installed():
+    r = subprocess.run([sys.executable, "-m", "mmfp.cli", "data", "plot", "--task", "zzz", "--out", "x.png"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown task" in r.stderr

@@ -1,0 +1,66 @@
+"""The frozen Sentence-BERT encoder (real all-MiniLM-L6-v2, offline)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mmfp.errors import MMFPError
+from mmfp.text import TextEncoder
+
+
+@pytest.fixture(scope="module")
+def encoder(tmp_path_factory):
+    return TextEncoder(cache_dir=tmp_path_factory.mktemp("textcache"))
+
+
+def test_dim_and_one_encoding_for_repeated_text(encoder):
+    before = encoder.n_model_calls
+    v = encoder.encode(["Give me some water, please."] * 100)
+    assert v.shape == (100, 384)
+    assert encoder.n_model_calls - before == 1
+    assert torch.equal(v[0], v[99])
+
+
+def test_disk_cache_is_reused(encoder):
+    encoder.encode(["Wave toward the left."])
+    fresh = TextEncoder(cache_dir=encoder.cache_dir.parent)
+    v = fresh.encode(["Wave toward the left."])
+    assert fresh.n_model_calls == 0
+    assert torch.allclose(v, encoder.encode(["Wave toward the left."]))
+
+
+def test_paraphrase_closer_than_other_attribute(encoder):
+    anchor, para, other = encoder.encode(
+        [
+            "Give me some water, please, and pour it from the left side.",
+            "Please pour me some water from the left side.",
+            "Please pour me some wine from the right side.",
+        ]
+    )
+    cos = torch.nn.functional.cosine_similarity
+    # the "other" sentence shares the paraphrase's wording and differs in both attributes
+    assert cos(anchor, para, dim=0) > cos(anchor, other, dim=0) + 0.05
+    # MiniLM is sensitive to wording: a template-identical sentence with other attributes can be
+    # closer than a reworded paraphrase. This is why h is trained with paraphrases (gamma term).
+    a, reworded, same_template = encoder.encode(
+        ["Give me some water, please.", "Could I have a glass of water?", "Give me some wine, please."]
+    )
+    assert cos(a, reworded, dim=0) < cos(a, same_template, dim=0)
+
+
+@pytest.mark.parametrize("bad", ["", "   ", "\n\t"])
+def test_empty_text_is_an_error(encoder, bad):
+    with pytest.raises(MMFPError, match="empty text"):
+        encoder.encode([bad])
+
+
+def test_long_text_truncated_with_warning(encoder):
+    with pytest.warns(UserWarning, match="truncated"):
+        v = encoder.encode(["pour " * 400])
+    assert torch.isfinite(v).all()
+
+
+def test_non_ascii_text(encoder):
+    v = encoder.encode(["Gießen Sie mir bitte Wein ein 🍷", "注いでください"])
+    assert v.shape == (2, 384) and torch.isfinite(v).all()
