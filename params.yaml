@@ -77,3 +77,69 @@ tasks:
       wave_ramp: [0.06, 0.09]     # duration of the wave's fade in / out
     wave_window: [0.35, 0.65]  # fraction of T inside every demo's steady wave (checks, features)
     limit_margin: 0.05         # rad kept from every joint limit (validated)
+
+mlflow:
+  tracking_uri: sqlite:///mlflow.db
+  artifact_root: mlartifacts
+  experiment_prefix: mmfp
+
+# stage 1 of MMFP (and of the latent-diffusion baselines): the motion manifold autoencoder.
+# `default` applies to every task; a task's own block overrides it.
+manifold:
+  default:
+    latent_dim: 3
+    encoder_hidden: [512, 256, 128]
+    decoder_hidden: [128, 256, 512]
+    eta: 1.0e-4
+    delta: 1.0e-2
+    mixup_low: -0.4
+    mixup_high: 1.4
+    n_mixup: 64
+    input_noise: 0.0
+    steps: 3000
+    steps_per_epoch: 100
+    lr: 1.0e-3
+    weight_decay: 0.0
+  toy2d: {}
+  pouring: {}
+  waving: {}
+
+methods:
+  mmfp:   # also used by mmfp_noreg, with gamma forced to 0
+    default:
+      text_dim: 3
+      text_hidden: [128, 64]
+      velocity_hidden: [256, 256, 256]
+      gamma: 1.0
+      batch_size: 256
+      paraphrase_batch: 128
+      paraphrase_condition_prob: 0.0
+      text_norm: none
+      solver: midpoint
+      ode_steps: 20
+      rtol: 1.0e-5
+      atol: 1.0e-5
+      steps: 4000
+      steps_per_epoch: 100
+      lr: 1.0e-3
+      weight_decay: 0.0
+    toy2d: {}
+    pouring: {}
+    waving: {}
+
+evaluation:
+  n_samples: 100
+  seed: 12345
+  classifier:
+    n_time: 48
+    hidden: [128, 64]
+    steps: 1500
+    batch_size: 256
+    lr: 2.0e-3
+    noise: 0.05
+    time_warp: 0.08
+    offset: 0.05
+    scale: 0.05
+    n_test: 2000
+    seed: 0
+  classifier_dir: artifacts/classifiers

@@ -48,7 +48,150 @@ def build_parser() -> argparse.ArgumentParser:
     imp.add_argument("raw_dir")
     imp.add_argument("out_dir")
     _add_common(imp)
+    train = sub.add_parser("train", help="train a method on a task (one MLflow run per stage); prints the run id")
+    train.add_argument("--task", required=True)
+    train.add_argument("--method", required=True)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", default=None, help="also write the checkpoint here (for DVC)")
+    train.add_argument("--manifold-out", default=None, help="write/reuse the motion manifold checkpoint here")
+    train.add_argument("--no-progress", action="store_true")
+    _add_common(train)
+
+    sample = sub.add_parser("sample", help="generate trajectories for a text")
+    sample.add_argument("--task", required=True)
+    sample.add_argument("--method", required=True)
+    sample.add_argument("--run", default=None, help="MLflow run id (default: newest finished run)")
+    sample.add_argument("--checkpoint", default=None, help="a checkpoint file instead of a run")
+    sample.add_argument("--text", required=True)
+    sample.add_argument("-n", type=int, default=100)
+    sample.add_argument("--seed", type=int, default=0)
+    sample.add_argument("--out", default=None, help="write trajectories to FILE.npz")
+    sample.add_argument("--plot", default=None, help="draw the samples to FILE.png")
+    _add_common(sample)
+
+    ev = sub.add_parser("evaluate", help="score a trained method with the protocol (JSON)")
+    ev.add_argument("--task", required=True)
+    ev.add_argument("--method", required=True)
+    ev.add_argument("--run", default=None)
+    ev.add_argument("--checkpoint", default=None)
+    ev.add_argument("--texts", default=None, help="JSON list of {text, <attribute>: <value>} to score instead")
+    ev.add_argument("--out", default=None, help="write the JSON here (default: print)")
+    ev.add_argument("--no-progress", action="store_true")
+    ev.add_argument("--no-mlflow", action="store_true", help="do not log the result to MLflow")
+    _add_common(ev)
+
+    sub.add_parser("methods", help="list the registered methods and the tasks they support")
     return parser
+
+
+def _cmd_methods(args: argparse.Namespace) -> int:
+    from mmfp.interface import get_method, method_names
+
+    for name in method_names():
+        cls = get_method(name)
+        print(f"{name:20s} {', '.join(cls.tasks)}")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from mmfp.config import load_params
+    from mmfp.runner import check_supported, train_method
+
+    params = load_params(args.params, args.overrides)
+    _threads(params)
+    check_supported(args.method, args.task)
+    run_id = train_method(params, args.task, args.method, args.seed, progress=not args.no_progress,
+                          out=Path(args.out) if args.out else None,
+                          manifold_out=Path(args.manifold_out) if args.manifold_out else None)
+    print(run_id)
+    return 0
+
+
+def _threads(params: dict) -> None:
+    import torch
+
+    torch.set_num_threads(int(params.get("threads", 1)))
+
+
+def _check_out(path: str | None, suffix: str, flag: str) -> Path | None:
+    if path is None:
+        return None
+    p = Path(path)
+    if p.suffix.lower() != suffix:
+        raise MMFPError(f"{flag} {p}: give a {suffix} file name")
+    if not p.parent.exists():
+        raise MMFPError(f"{flag} {p}: folder {p.parent} does not exist")
+    return p
+
+
+def _cmd_sample(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from mmfp import tasks
+    from mmfp.config import load_params
+    from mmfp.runner import load_model
+    from mmfp.text import check_text
+
+    check_text(args.text)
+    if args.n < 1:
+        raise MMFPError(f"-n {args.n}: the number of samples must be >= 1")
+    out = _check_out(args.out, ".npz", "--out")
+    plot = _check_out(args.plot, ".png", "--plot")
+    params = load_params(args.params, args.overrides)
+    _threads(params)
+    model, run_id = load_model(params, tasks.check_task_name(args.task), args.method, args.run,
+                               Path(args.checkpoint) if args.checkpoint else None)
+    x = model.sample([args.text], args.n, torch.Generator().manual_seed(args.seed))[0]
+    if out is not None:
+        tmp = out.with_suffix(".tmp.npz")
+        np.savez(tmp, trajectories=x.numpy(), text=np.array(args.text), task=np.array(args.task),
+                 method=np.array(args.method), run_id=np.array(run_id))
+        tmp.replace(out)
+        print(f"wrote {out} ({tuple(x.shape)})")
+    if plot is not None:
+        from mmfp.figures import plot_samples
+
+        data = tasks.load(args.task, params)
+        plot_samples(data, [args.text], x[None], plot, n_show=min(args.n, 30), title=f"{args.method} (run {run_id[:8]})")
+        print(f"wrote {plot}")
+    if out is None and plot is None:
+        print(f"sampled {tuple(x.shape)} from run {run_id}; pass --out FILE.npz or --plot FILE.png to keep them")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from mmfp import tasks
+    from mmfp.config import load_params
+    from mmfp.evaluate import evaluate, texts_from_file
+    from mmfp.runner import load_model
+
+    params = load_params(args.params, args.overrides)
+    _threads(params)
+    task = tasks.check_task_name(args.task)
+    from mmfp.runner import check_supported
+
+    check_supported(args.method, task)
+    out = _check_out(args.out, ".json", "--out")
+    data = tasks.load(task, params)
+    texts = texts_from_file(Path(args.texts), data) if args.texts else None
+    model, run_id = load_model(params, task, args.method, args.run, Path(args.checkpoint) if args.checkpoint else None)
+    result = evaluate(model, data, params, texts, progress=not args.no_progress)
+    blob = {"task": task, "method": args.method, "run_id": run_id, **result.to_json()}
+    if not args.no_mlflow and run_id:
+        from mmfp.report_mlflow import log_evaluation
+
+        log_evaluation(params, task, args.method, run_id, blob)
+    text = json.dumps(blob, indent=1)
+    if out is not None:
+        tmp = out.with_suffix(".json.tmp")
+        tmp.write_text(text)
+        tmp.replace(out)
+        print(f"wrote {out}")
+    else:
+        summary = {k: blob[k] for k in ("mmd", "robust_mmd", "accuracy", "jerk", "sample_ms")}
+        print(json.dumps(summary, indent=1))
+    return 0
 
 
 def _cmd_data(args: argparse.Namespace) -> int:
@@ -87,8 +230,10 @@ def _cmd_data(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        if args.command == "data":
-            return _cmd_data(args)
+        commands = {"data": _cmd_data, "train": _cmd_train, "sample": _cmd_sample, "evaluate": _cmd_evaluate,
+                    "methods": _cmd_methods}
+        if args.command in commands:
+            return commands[args.command](args)
         raise MMFPError(f"unknown command {args.command!r}")
     except MMFPError as exc:
         print(f"mmfp: error: {exc}", file=sys.stderr)

@@ -57,6 +57,13 @@ class MotionManifold(LossModule):
         D = self.coords.dim
         self.encoder = mlp(D, config.encoder_hidden, config.latent_dim)
         self.decoder = mlp(config.latent_dim, config.decoder_hidden, D)
+        self.params_hash = ""  # set by the runner: which task/params/seed this manifold was trained for
+
+    def extra_state(self) -> dict[str, Any]:
+        return {"params_hash": self.params_hash}
+
+    def load_extra_state(self, extra: dict[str, Any]) -> None:
+        self.params_hash = extra.get("params_hash", "")
 
     def setup_data(self, data: dict[str, Any]) -> None:
         self.coords.fit(data["x"])

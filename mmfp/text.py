@@ -90,7 +90,7 @@ class TextEncoder:
 
     @property
     def dim(self) -> int:
-        return int(self.model.get_sentence_embedding_dimension())
+        return int(self.model.get_embedding_dimension())
 
     def _cache_file(self, text: str) -> Path | None:
         if self.cache_dir is None:

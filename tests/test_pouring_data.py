@@ -18,7 +18,7 @@ from mmfp.tasks.pouring import import_pouring, load_pouring_arrays, safe_load_pi
 
 @pytest.fixture()
 def data_dir(params) -> Path:
-    d = resolve_path(params, params["tasks"]["pouring"]["data_dir"])
+    d = Path(os.environ.get("MMFP_POURING_DIR") or resolve_path(params, params["tasks"]["pouring"]["data_dir"]))
     if not (d / "pouring.npz").exists():
         pytest.skip(f"pouring data not at {d}")
     return d

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +64,8 @@ def load(name: str, params: dict[str, Any] | None = None) -> TaskData:
     else:
         from mmfp.tasks.pouring import DIRECTIONS, STYLES, load_pouring_arrays
 
-        data_dir = resolve_path(params, cfg["data_dir"])
+        # $MMFP_POURING_DIR overrides the params path (e.g. CI clones outside the project folder)
+        data_dir = Path(os.environ["MMFP_POURING_DIR"]) if os.environ.get("MMFP_POURING_DIR") else resolve_path(params, cfg["data_dir"])
         x, attributes, demo_texts = load_pouring_arrays(data_dir, int(cfg["T"]), float(cfg["rotation_tolerance"]))
         values = {"style": list(STYLES), "direction": list(DIRECTIONS)}
         space, q_shape = "SE3", (4, 4)

@@ -1,0 +1,180 @@
+"""The evaluation protocol: MMD and robust MMD per level, accuracy per attribute, jerk.
+
+For each text: ``n_samples`` samples; biased MMD^2 against the demos annotated with that text, Gaussian
+kernel exp(-d^2 / h) with h the mean pairwise d^2 among all the task's demos. Levels average over texts;
+robust MMD samples from the held-out paraphrases of each training text instead. Accuracy: the share of
+samples whose predicted attribute equals the text's (classifiers for pouring/waving; geometric checks
+for toy2d: path valid over all samples, passage over the texts that name one).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mmfp.classifiers import ClassifierConfig, load_or_train
+from mmfp.config import resolve_path
+from mmfp.errors import MMFPError
+from mmfp.metrics import bandwidth, jerk, mmd2
+from mmfp.tasks.base import TaskData
+
+
+@dataclass
+class EvalText:
+    """A text to score and the attribute values it names (the MMD reference and accuracy targets)."""
+
+    text: str
+    attributes: dict[str, str]
+    group: str = "seen"  # "seen" or "robust"
+
+    @property
+    def level(self) -> int:
+        return 1 + len(self.attributes)
+
+
+@dataclass
+class EvalResult:
+    mmd: dict[str, float]
+    robust_mmd: dict[str, float]
+    accuracy: dict[str, float]
+    jerk: float
+    sample_ms: float
+    per_text: list[dict[str, Any]] = field(default_factory=list)
+    classifier_accuracy: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "mmd": self.mmd,
+            "robust_mmd": self.robust_mmd,
+            "accuracy": self.accuracy,
+            "jerk": self.jerk,
+            "sample_ms": self.sample_ms,
+            "classifier_accuracy": self.classifier_accuracy,
+            "per_text": self.per_text,
+        }
+
+
+ACCURACY_NAMES = {"toy2d": ("path", "passage"), "pouring": ("style", "direction", "both"),
+                  "waving": ("direction", "style", "both")}
+
+
+def protocol_texts(data: TaskData) -> list[EvalText]:
+    """Seen training texts, then each one's held-out paraphrases (group "robust")."""
+    seen = [EvalText(s.text, dict(s.attributes), "seen") for s in data.texts]
+    robust = [EvalText(p, dict(s.attributes), "robust") for s in data.texts for p in data.paraphrases_heldout[s.text]]
+    return seen + robust
+
+
+def texts_from_file(path: Path, data: TaskData) -> list[EvalText]:
+    """A JSON list of {"text": ..., <attribute>: <value>}; validated against the task's attributes."""
+    try:
+        raw = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise MMFPError(f"texts file not found: {path}") from None
+    except json.JSONDecodeError as exc:
+        raise MMFPError(f"texts file {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(raw, list) or not raw:
+        raise MMFPError(f"texts file {path}: expected a non-empty JSON list of objects with a 'text' key")
+    out = []
+    for k, item in enumerate(raw):
+        if not isinstance(item, dict) or not isinstance(item.get("text"), str) or not item["text"].strip():
+            raise MMFPError(f"texts file {path}: entry {k} needs a non-empty string 'text'")
+        attrs = {}
+        for key, val in item.items():
+            if key == "text":
+                continue
+            if key not in data.attribute_values:
+                raise MMFPError(f"texts file {path}: entry {k} has unknown attribute {key!r}; "
+                                f"{data.name} has {', '.join(data.attribute_values)}")
+            if val not in data.attribute_values[key]:
+                raise MMFPError(f"texts file {path}: entry {k} has {key}={val!r}; choose one of "
+                                f"{', '.join(data.attribute_values[key])}")
+            attrs[key] = val
+        if not data.demos_matching(attrs):
+            raise MMFPError(f"texts file {path}: entry {k} ({attrs}) matches no demonstration")
+        out.append(EvalText(item["text"], attrs, "seen"))
+    return out
+
+
+class Scorer:
+    """Accuracy of samples for one task (classifier or geometric checks)."""
+
+    def __init__(self, data: TaskData, params: dict[str, Any]) -> None:
+        self.data = data
+        self.classifier = None
+        self.classifier_accuracy: dict[str, float] = {}
+        if data.name != "toy2d":
+            ev = params.get("evaluation", {})
+            raw = dict(ev.get("classifier", {}))
+            cfg = ClassifierConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
+            folder = resolve_path(params, ev.get("classifier_dir", "artifacts/classifiers"))
+            self.classifier, self.classifier_accuracy = load_or_train(data, cfg, folder / f"{data.name}.pt")
+
+    def correct(self, x: torch.Tensor, attributes: dict[str, str]) -> dict[str, np.ndarray]:
+        """Per sample, whether each named attribute is right (toy2d also 'path' validity)."""
+        if self.data.name == "toy2d":
+            geo = self.data.meta["geometry"]
+            xn = x.numpy()
+            out = {"path": geo.is_valid_path(xn)}
+            if "passage" in attributes:
+                out["passage"] = geo.passage_of(xn) == attributes["passage"]
+            return out
+        pred = self.classifier.predict(x)
+        out = {k: np.array([p == v for p in pred[k]]) for k, v in attributes.items()}
+        if len(attributes) == len(self.data.attribute_values):
+            out["both"] = np.logical_and.reduce([out[k] for k in attributes])
+        return out
+
+
+def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[EvalText] | None = None,
+             n_samples: int | None = None, seed: int | None = None, progress: bool = True) -> EvalResult:
+    """Run the protocol (or score ``texts``) for a trained method."""
+    ev = params.get("evaluation", {})
+    n = int(n_samples or ev.get("n_samples", 100))
+    gen = torch.Generator().manual_seed(int(seed if seed is not None else ev.get("seed", 12345)))
+    items = list(texts) if texts is not None else protocol_texts(data)
+    h = bandwidth(data.trajectories, data.space)
+    scorer = Scorer(data, params)
+    per_text, jerks, times = [], [], []
+    hits: dict[str, list[np.ndarray]] = {}
+    for item in tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False):
+        t0 = time.perf_counter()
+        x = model.sample([item.text], n, gen)[0]
+        times.append(time.perf_counter() - t0)
+        if not torch.isfinite(x).all():
+            raise MMFPError(f"{model.name} produced non-finite samples for {item.text!r}")
+        ref = data.trajectories[data.demos_matching(item.attributes)]
+        score = mmd2(x, ref, h, data.space)
+        row = {"text": item.text, "group": item.group, "level": item.level, "attributes": item.attributes,
+               "mmd": score}
+        if item.group == "seen":
+            for k, v in scorer.correct(x, item.attributes).items():
+                hits.setdefault(k, []).append(v)
+                row[f"acc_{k}"] = float(v.mean())
+            jerks.append(jerk(x, data.space))
+        per_text.append(row)
+
+    def by_level(group: str) -> dict[str, float]:
+        levels = sorted({r["level"] for r in per_text if r["group"] == group})
+        return {f"level {lv}": float(np.mean([r["mmd"] for r in per_text if r["group"] == group and r["level"] == lv]))
+                for lv in levels}
+
+    accuracy = {k: float(np.concatenate(v).mean()) for k, v in hits.items()}
+    order = ACCURACY_NAMES[data.name]
+    accuracy = {k: accuracy[k] for k in order if k in accuracy}
+    return EvalResult(
+        mmd=by_level("seen"),
+        robust_mmd=by_level("robust"),
+        accuracy=accuracy,
+        jerk=float(np.mean(jerks)) if jerks else float("nan"),
+        sample_ms=1000.0 * float(np.median(times)),
+        per_text=per_text,
+        classifier_accuracy=scorer.classifier_accuracy,
+    )

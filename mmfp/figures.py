@@ -1,0 +1,168 @@
+"""Figures of trained models: samples per text, latent codes and text embeddings, latent samples,
+and the flow's evolution from noise to trajectories."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from mmfp.plots import COLORS, _save, draw_pouring, draw_toy2d  # noqa: E402
+from mmfp.tasks.base import TaskData  # noqa: E402
+
+
+def _primary_attribute(data: TaskData) -> str:
+    return "passage" if data.name == "toy2d" else "direction"
+
+
+def _wrap(text: str, width: int = 34) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width))
+
+
+def draw_trajectories(ax, data: TaskData, x: np.ndarray, color, alpha: float = 0.5, lw: float = 0.8) -> None:
+    """Draw trajectories (n, T, *Q) of a task on an axis (3D axis for pouring)."""
+    if data.name == "toy2d":
+        draw_toy2d(ax, x, data.meta["geometry"], [color] * len(x), alpha=alpha, lw=lw)
+    elif data.name == "pouring":
+        draw_pouring(ax, x, [color] * len(x), frames_every=10**9, alpha=alpha)
+    else:
+        from mmfp.tasks.waving import end_effector_positions
+
+        p = end_effector_positions(x.astype(np.float64))
+        for traj in p:
+            ax.plot(traj[:, 1], traj[:, 2], color=color, alpha=alpha, lw=lw)
+        ax.set_xlabel("y [m] (robot's left)")
+        ax.set_ylabel("z [m]")
+        ax.set_aspect("equal")
+
+
+def _new_axis(fig, rows: int, cols: int, k: int, data: TaskData):
+    if data.name == "pouring":
+        return fig.add_subplot(rows, cols, k, projection="3d")
+    return fig.add_subplot(rows, cols, k)
+
+
+def plot_samples(data: TaskData, texts: Sequence[str], samples: torch.Tensor, out: str | Path, n_show: int = 20,
+                 title: str = "") -> Path:
+    """Generated samples (len(texts), n, T, *Q) in blue, beside the demos annotated with each text (black)."""
+    k = len(texts)
+    cols = min(k, 4)
+    rows = int(np.ceil(k / cols))
+    fig = plt.figure(figsize=(4.2 * cols, 4.0 * rows))
+    for i, text in enumerate(texts):
+        ax = _new_axis(fig, rows, cols, i + 1, data)
+        try:
+            demos = data.demos_matching(data.text_spec(text).attributes)
+        except KeyError:
+            demos = []
+        if demos:
+            draw_trajectories(ax, data, data.trajectories[demos].numpy(), "k", alpha=0.8, lw=1.2)
+        draw_trajectories(ax, data, samples[i, :n_show].numpy(), COLORS[0], alpha=0.45)
+        ax.set_title(_wrap(text), fontsize=8)
+    fig.suptitle(title or f"{data.name}: samples (blue) and the demos of each text (black)")
+    return _save(fig, out)
+
+
+def plot_latent_codes(z: torch.Tensor, data: TaskData, out: str | Path, tau: torch.Tensor | None = None,
+                      texts: Sequence[str] | None = None) -> Path:
+    """Demos' latent codes coloured by attributes (first 3 dims), and optionally the text embeddings tau."""
+    z = z.detach().numpy()
+    attrs = list(data.attribute_values)
+    n_panels = len(attrs) + (1 if tau is not None else 0)
+    fig = plt.figure(figsize=(4.6 * n_panels, 4.4))
+    for k, attr in enumerate(attrs):
+        ax = fig.add_subplot(1, n_panels, k + 1, projection="3d" if z.shape[1] >= 3 else None)
+        values = data.attribute_values[attr]
+        for j, v in enumerate(values):
+            idx = [i for i, a in enumerate(data.attributes) if a[attr] == v]
+            pts = z[idx]
+            if z.shape[1] >= 3:
+                ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], color=COLORS[j], label=v, s=30)
+            else:
+                ax.scatter(pts[:, 0], pts[:, 1] if z.shape[1] > 1 else np.zeros(len(pts)), color=COLORS[j], label=v)
+        ax.set_title(f"latent codes g(x) by {attr}")
+        ax.legend(fontsize=7)
+    if tau is not None and texts is not None:
+        tau = tau.detach().numpy()
+        ax = fig.add_subplot(1, n_panels, n_panels, projection="3d" if tau.shape[1] >= 3 else None)
+        primary = _primary_attribute(data)
+        values = data.attribute_values[primary]
+        for i, t in enumerate(texts):
+            spec = data.text_spec(t)
+            v = spec.attributes.get(primary)
+            color = COLORS[values.index(v)] if v else "k"
+            marker = {1: "o", 2: "^", 3: "s"}[spec.level]
+            coords = tau[i, :3] if tau.shape[1] >= 3 else np.pad(tau[i], (0, 2))[:2]
+            ax.scatter(*coords, color=color, marker=marker, s=35)
+        ax.set_title(f"text embeddings h(c): colour = {primary}\n(black: unnamed), o/^/s = level 1/2/3", fontsize=9)
+    return _save(fig, out)
+
+
+def plot_latent_samples(model, data: TaskData, texts: Sequence[str], out: str | Path, n: int = 300,
+                        seed: int = 0) -> Path:
+    """Latent samples of the flow for a few texts (e.g. one of each level), over the demos' codes."""
+    g = torch.Generator().manual_seed(seed)
+    zs = model.sample_latent(list(texts), n, g).numpy()
+    codes = model.encode(data.trajectories).detach().numpy()
+    fig = plt.figure(figsize=(4.6 * len(texts), 4.4))
+    for i, t in enumerate(texts):
+        ax = fig.add_subplot(1, len(texts), i + 1, projection="3d")
+        ax.scatter(*zs[i, :, :3].T, s=4, alpha=0.3, color=COLORS[0], label="samples")
+        match = data.demos_matching(data.text_spec(t).attributes)
+        ax.scatter(*codes[:, :3].T, s=18, color="0.7", label="all demos")
+        ax.scatter(*codes[match, :3].T, s=30, color="r", label="demos of this text")
+        ax.set_title(_wrap(f"level {data.text_spec(t).level}: {t}"), fontsize=8)
+        ax.legend(fontsize=7)
+    return _save(fig, out)
+
+
+def plot_flow_evolution(model, data: TaskData, text: str, out: str | Path, n: int = 40, seed: int = 0,
+                        snapshots: Sequence[float] = (0.0, 0.25, 0.5, 0.75, 1.0)) -> Path:
+    """Decoded trajectories along the latent ODE, from noise (s = 0) to samples (s = 1)."""
+    g = torch.Generator().manual_seed(seed)
+    path = model.sample_latent([text], n, g, return_path=True)  # (steps + 1, 1, n, m)
+    steps = path.shape[0] - 1
+    fig = plt.figure(figsize=(3.6 * len(snapshots), 3.6))
+    for k, s in enumerate(snapshots):
+        z = path[int(round(s * steps)), 0]
+        x = model.decode(z).detach().numpy()
+        ax = _new_axis(fig, 1, len(snapshots), k + 1, data)
+        draw_trajectories(ax, data, x, COLORS[k % 10], alpha=0.5)
+        ax.set_title(f"s = {s:.2f}")
+    fig.suptitle(_wrap(f"flow evolution for: {text}", 120))
+    return _save(fig, out)
+
+
+def representative_texts(data: TaskData) -> list[str]:
+    """One text of each level (the first of each)."""
+    out = []
+    for level in sorted({s.level for s in data.texts}):
+        out.append(data.texts_of_level(level)[0].text)
+    return out
+
+
+def training_figures(model, data: TaskData, out_dir: Path) -> list[Path]:
+    """The figures logged after training a method (latent figures only for manifold methods)."""
+    out_dir = Path(out_dir)
+    texts = [s.text for s in data.texts][:8] if data.name != "pouring" else representative_texts(data) + [
+        s.text for s in data.texts_of_level(3)[:5]]
+    g = torch.Generator().manual_seed(0)
+    paths = [plot_samples(data, texts, model.sample(texts, 20, g), out_dir / "samples.png",
+                          title=f"{model.name} on {data.name}: samples (blue) vs demos (black)")]
+    if hasattr(model, "sample_latent"):
+        all_texts = [s.text for s in data.texts]
+        with torch.no_grad():
+            codes = model.encode(data.trajectories)
+            tau = model.text_embedding(all_texts)
+        paths.append(plot_latent_codes(codes, data, out_dir / "latent_and_text.png", tau, all_texts))
+        paths.append(plot_latent_samples(model, data, representative_texts(data), out_dir / "latent_samples.png"))
+        paths.append(plot_flow_evolution(model, data, representative_texts(data)[0], out_dir / "flow_evolution.png"))
+    return paths

@@ -1,0 +1,47 @@
+"""Scores of the evaluation protocol: MMD with a fixed Gaussian bandwidth, jerk.
+
+Trajectory distance d^2(x, y) = mean over time steps of the per-step squared distance
+(R^n: |q - q'|^2; SE(3): 20 |log(R^T R')|^2 + |p - p'|^2), see :mod:`mmfp.geometry`.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mmfp.geometry import mean_squared_jerk, se3_step_distance_sq
+
+
+def pairwise_distance_sq(x: torch.Tensor, y: torch.Tensor, space: str, chunk: int = 32) -> torch.Tensor:
+    """d^2 for every pair: x (N, T, *Q), y (M, T, *Q) -> (N, M), float64."""
+    x, y = x.double(), y.double()
+    if space != "SE3":
+        T = x.shape[1]
+        a, b = x.reshape(x.shape[0], -1), y.reshape(y.shape[0], -1)
+        d = (a * a).sum(-1)[:, None] + (b * b).sum(-1)[None, :] - 2.0 * a @ b.T
+        return d.clamp_min(0.0) / T
+    out = torch.empty(x.shape[0], y.shape[0], dtype=torch.float64)
+    for i in range(0, x.shape[0], chunk):
+        xi = x[i : i + chunk, None]  # (c, 1, T, 4, 4)
+        out[i : i + chunk] = se3_step_distance_sq(xi, y[None]).mean(-1)
+    return out
+
+
+def bandwidth(demos: torch.Tensor, space: str) -> float:
+    """Mean pairwise squared distance among distinct demonstrations (the protocol's fixed h)."""
+    d = pairwise_distance_sq(demos, demos, space)
+    n = d.shape[0]
+    off = ~torch.eye(n, dtype=torch.bool)
+    return float(d[off].mean())
+
+
+def mmd2(x: torch.Tensor, y: torch.Tensor, h: float, space: str) -> float:
+    """Biased (V-statistic) MMD^2 with kernel exp(-d^2 / h): x (N, T, *Q) samples, y (M, T, *Q) reference."""
+    kxx = torch.exp(-pairwise_distance_sq(x, x, space) / h).mean()
+    kyy = torch.exp(-pairwise_distance_sq(y, y, space) / h).mean()
+    kxy = torch.exp(-pairwise_distance_sq(x, y, space) / h).mean()
+    return float(kxx + kyy - 2 * kxy)
+
+
+def jerk(x: torch.Tensor, space: str) -> float:
+    """Mean over trajectories of the mean squared jerk (third difference per step): (N, T, *Q) -> float."""
+    return float(mean_squared_jerk(x.double(), space).mean())
