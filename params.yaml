@@ -119,7 +119,7 @@ methods:
       ode_steps: 20
       rtol: 1.0e-5
       atol: 1.0e-5
-      steps: 4000
+      steps: 8000
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0

@@ -68,6 +68,38 @@ def text_batch(data: TaskData, encoder: TextEncoder) -> dict[str, torch.Tensor]:
     }
 
 
+def fit_manifold(params: dict[str, Any], data: TaskData, seed: int, logger: Any = None,
+                 progress: bool = True) -> MotionManifold:
+    """Build (seeded) and train the motion manifold of a task; no tracking."""
+    import lightning as L
+
+    cfg = ManifoldConfig.from_dict(merged_section(params, "manifold", None, data.name))
+    L.seed_everything(seed, workers=False, verbose=False)
+    model = MotionManifold(cfg, TaskSpec.from_task(data, 0))
+    model.params_hash = manifold_hash(params, data.name, seed)
+    return fit(model, {"x": data.trajectories}, seed=seed, logger=logger, progress=progress)
+
+
+def fit_method(params: dict[str, Any], method: str, data: TaskData, encoder: TextEncoder, seed: int,
+               manifold: MotionManifold | None = None, logger: Any = None, progress: bool = True,
+               callbacks: list | None = None) -> MotionMethod:
+    """Build (seeded) and train a method on a task; no tracking. Two-stage methods need ``manifold``."""
+    import lightning as L
+
+    cls = check_supported(method, data.name)
+    cfg = method_config(params, method, data.name)
+    spec = TaskSpec.from_task(data, encoder.dim)
+    L.seed_everything(seed, workers=False, verbose=False)
+    if cls.needs_manifold:
+        if manifold is None:
+            raise MMFPError(f"{method} needs a trained motion manifold")
+        model = cls(cfg, spec, manifold)
+    else:
+        model = cls(cfg, spec)
+    fit(model, text_batch(data, encoder), seed=seed, logger=logger, progress=progress, callbacks=callbacks)
+    return model.attach_text_encoder(encoder)
+
+
 def _mlflow_logger(params: dict[str, Any], run_id: str):
     from lightning.pytorch.loggers import MLFlowLogger
 
@@ -106,17 +138,13 @@ def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, pro
 def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: bool = True,
                    out: Path | None = None) -> tuple[MotionManifold, str]:
     raw = merged_section(params, "manifold", None, data.name)
-    cfg = ManifoldConfig.from_dict(raw)
-    spec = TaskSpec.from_task(data, 0)
     h = manifold_hash(params, data.name, seed)
     with tracking.run(params, data.name, "manifold", seed, "manifold", h) as active:
         import mlflow
 
         _log_params(mlflow, "manifold", raw)
         mlflow.log_param("seed", seed)
-        model = MotionManifold(cfg, spec)
-        model.params_hash = h
-        fit(model, {"x": data.trajectories}, seed=seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress)
+        model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress)
         with torch.no_grad():
             from mmfp.geometry import trajectory_distance_sq
 
@@ -143,11 +171,8 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
                  out: Path | None = None, manifold_out: Path | None = None) -> str:
     """Train ``method`` on ``task`` with ``seed``; log one MLflow run per stage; return the run id."""
     cls = check_supported(method, task)
-    cfg = method_config(params, method, task)
     data = tasks.load(task, params)
     encoder = TextEncoder.from_params(params)
-    spec = TaskSpec.from_task(data, encoder.dim)
-    batch = text_batch(data, encoder)
     stage_hash = params_hash({"task": section(params, "tasks", task), "method": method,
                               "config": merged_section(params, "methods", params_key(method), task),
                               "text": params.get("text", {}), "seed": seed})
@@ -162,9 +187,8 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
 
         _log_params(mlflow, "method", merged_section(params, "methods", params_key(method), task))
         mlflow.log_params({"seed": seed, "text.model": params.get("text", {}).get("model", "")})
-        model = cls(cfg, spec, manifold) if cls.needs_manifold else cls(cfg, spec)
-        fit(model, batch, seed=seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress)
-        model.attach_text_encoder(encoder)
+        model = fit_method(params, method, data, encoder, seed, manifold,
+                           logger=_mlflow_logger(params, active.info.run_id), progress=progress)
         _log_checkpoint(mlflow, model, out)
         from mmfp.figures import training_figures
 

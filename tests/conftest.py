@@ -27,3 +27,37 @@ def pouring(params):
     from mmfp import tasks
 
     return tasks.load("pouring", params)
+
+
+def tiny_params_file(tmp_dir, steps: int = 30) -> "Path":
+    """A params.yaml in ``tmp_dir`` with tiny budgets (everything it writes stays in tmp_dir)."""
+    from pathlib import Path
+
+    import yaml
+
+    from mmfp.config import resolve_path
+
+    src = load_params(REPO_ROOT / "params.yaml")
+    raw = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+    raw["tasks"]["pouring"]["data_dir"] = str(
+        Path(os.environ.get("MMFP_POURING_DIR") or resolve_path(src, src["tasks"]["pouring"]["data_dir"])).resolve()
+    )
+    raw["text"]["cache_dir"] = str(REPO_ROOT / ".cache" / "text_embeddings")  # shared, read-mostly cache
+    for group in ("manifold",):
+        raw[group]["default"].update({"steps": steps, "steps_per_epoch": 10, "encoder_hidden": [32], "decoder_hidden": [32]})
+    for name, node in raw["methods"].items():
+        node["default"].update({"steps": steps, "steps_per_epoch": 10})
+        if "velocity_hidden" in node["default"]:
+            node["default"].update({"velocity_hidden": [32, 32], "text_hidden": [16], "ode_steps": 4})
+    raw["evaluation"].update({"n_samples": 8})
+    raw["evaluation"]["classifier"].update({"steps": 20, "n_test": 50})
+    p = Path(tmp_dir) / "params.yaml"
+    p.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return p
+
+
+@pytest.fixture()
+def tiny_params(tmp_path, monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    path = tiny_params_file(tmp_path)
+    return path

@@ -1,0 +1,105 @@
+"""`mmfp train | sample | evaluate` end to end on tiny budgets, and their one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mmfp.cli import main
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.fixture()
+def trained(tiny_params, capsys):
+    rc, out, err = _run(capsys, "train", "--task", "toy2d", "--method", "mmfp", "--params", str(tiny_params), "--no-progress")
+    assert rc == 0, err
+    return tiny_params, out.strip().splitlines()[-1]
+
+
+def test_train_sample_evaluate(trained, capsys, tmp_path):
+    params, run_id = trained
+    assert len(run_id) == 32
+    # the second training reuses the manifold of the same task, seed and params
+    rc, out, err = _run(capsys, "train", "--task", "toy2d", "--method", "mmfp_noreg", "--params", str(params), "--no-progress")
+    assert rc == 0, err
+    import mlflow
+
+    from mmfp import tracking
+    from mmfp.config import load_params
+
+    p = load_params(params)
+    tracking.setup(p)
+    runs = tracking.find_runs(p, "toy2d", {"stage": "manifold"})
+    assert len(runs) == 1
+    model_runs = tracking.find_runs(p, "toy2d", {"stage": "model"})
+    assert {r.data.tags["method"] for r in model_runs} == {"mmfp", "mmfp_noreg"}
+    for r in model_runs:
+        for tag in ("task", "method", "seed", "stage", "git_commit", "params_hash", "dvc_stage"):
+            assert tag in r.data.tags
+    art = [a.path for a in mlflow.MlflowClient().list_artifacts(run_id, "figures")]
+    assert "figures/samples.png" in art and "figures/flow_evolution.png" in art
+
+    npz, png = tmp_path / "s.npz", tmp_path / "s.png"
+    rc, out, err = _run(capsys, "sample", "--task", "toy2d", "--method", "mmfp", "--run", run_id, "--params", str(params),
+                        "--text", "Go to the origin via the left passage.", "-n", "7", "--out", str(npz), "--plot", str(png))
+    assert rc == 0, err
+    assert np.load(npz)["trajectories"].shape == (7, 201, 2)
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+    res = tmp_path / "eval.json"
+    rc, out, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", str(params),
+                        "--no-progress", "--out", str(res))
+    assert rc == 0, err
+    blob = json.loads(res.read_text())
+    assert set(blob["mmd"]) == {"level 1", "level 2"} and set(blob["robust_mmd"]) == {"level 1", "level 2"}
+    assert set(blob["accuracy"]) == {"path", "passage"}
+    assert all(0 <= v <= 1 for v in blob["accuracy"].values())
+    assert blob["jerk"] >= 0
+
+    texts = tmp_path / "texts.json"
+    texts.write_text(json.dumps([{"text": "Head to the origin using the upper gap", "passage": "upper"},
+                                 {"text": "reach the middle point"}]))
+    rc, out, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", str(params),
+                        "--texts", str(texts), "--no-progress", "--out", str(res), "--no-mlflow")
+    assert rc == 0, err
+    blob = json.loads(res.read_text())
+    assert set(blob["mmd"]) == {"level 1", "level 2"} and "passage" in blob["accuracy"]
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["train", "--task", "nope", "--method", "mmfp"], "unknown task 'nope'"),
+        (["train", "--task", "toy2d", "--method", "nope"], "unknown method 'nope'"),
+        (["sample", "--task", "toy2d", "--method", "mmfp", "--text", "   "], "empty text"),
+        (["sample", "--task", "toy2d", "--method", "mmfp", "--run", "0" * 32, "--text", "hi"], "not found"),
+        (["sample", "--task", "toy2d", "--method", "mmfp", "--text", "hi"], "no finished mmfp run"),
+        (["evaluate", "--task", "toy2d", "--method", "mmfp", "--run", "abc"], "not found"),
+    ],
+)
+def test_errors_are_one_line_exit_2(tiny_params, capsys, argv, needle):
+    rc, out, err = _run(capsys, *argv, "--params", str(tiny_params))
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], err
+
+
+def test_texts_file_unknown_attribute_value(trained, capsys, tmp_path):
+    params, run_id = trained
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps([{"text": "go", "passage": "diagonal"}]))
+    out = tmp_path / "never.json"
+    rc, _, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", str(params),
+                      "--texts", str(bad), "--out", str(out))
+    assert rc == 2 and "passage='diagonal'" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    bad.write_text(json.dumps([{"text": "go", "colour": "red"}]))
+    rc, _, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", str(params), "--texts", str(bad))
+    assert rc == 2 and "unknown attribute 'colour'" in err
