@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--method", required=True)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--out", default=None, help="also write the checkpoint here (for DVC)")
-    train.add_argument("--manifold-out", default=None, help="write/reuse the motion manifold checkpoint here")
+    train.add_argument("--manifold", default=None,
+                       help="motion manifold checkpoint to use (two-stage methods); trained and written here if absent")
     train.add_argument("--no-progress", action="store_true")
     _add_common(train)
 
@@ -80,8 +81,174 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-mlflow", action="store_true", help="do not log the result to MLflow")
     _add_common(ev)
 
+    man = sub.add_parser("train-manifold", help="train (or reuse) the motion manifold of a task and seed")
+    man.add_argument("--task", required=True)
+    man.add_argument("--seed", type=int, default=0)
+    man.add_argument("--out", required=True, help="checkpoint file")
+    man.add_argument("--no-progress", action="store_true")
+    _add_common(man)
+
+    emb = sub.add_parser("embed", help="encode a task's texts once into the embedding cache")
+    emb.add_argument("--task", required=True)
+    emb.add_argument("--out", required=True, help="JSON summary (texts, model, dim)")
+    _add_common(emb)
+
+    rep = sub.add_parser("report", help="build result tables from metrics JSON files or from MLflow")
+    rep.add_argument("--task", required=True, action="append", help="repeatable")
+    rep.add_argument("--metrics-dir", default="metrics", help="folder of <task>/<method>/seed<S>.json files")
+    rep.add_argument("--from-mlflow", action="store_true", help="read the newest evaluate runs from MLflow instead")
+    rep.add_argument("--out", default="reports/tables")
+    _add_common(rep)
+
+    clf = sub.add_parser("classifier", help="train a task's attribute classifiers (for the accuracy columns)")
+    clf.add_argument("--task", required=True)
+    clf.add_argument("--out", default=None, help="checkpoint (default: evaluation.classifier_dir/<task>.pt)")
+    _add_common(clf)
+
+    fig = sub.add_parser("figures", help="comparison figure of every trained method, and MMFP's latent pictures")
+    fig.add_argument("--task", required=True)
+    fig.add_argument("--models", required=True, help="folder of <method>/seed<S>.pt checkpoints")
+    fig.add_argument("--seed", type=int, default=0, help="which seed's checkpoints to draw")
+    fig.add_argument("--out", required=True, help="output folder")
+    _add_common(fig)
+
+    sub.add_parser("quick-profile", help="print `-S key=value` flags for a minutes-long `dvc exp run`")
+
     sub.add_parser("methods", help="list the registered methods and the tasks they support")
     return parser
+
+
+def _cmd_train_manifold(args: argparse.Namespace) -> int:
+    from mmfp import tasks
+    from mmfp.config import load_params
+    from mmfp.runner import get_or_train_manifold
+
+    params = load_params(args.params, args.overrides)
+    _threads(params)
+    data = tasks.load(tasks.check_task_name(args.task), params)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model, run_id = get_or_train_manifold(params, data, args.seed, progress=not args.no_progress, out=out)
+    if not out.exists():
+        model.save(out)
+    print(run_id)
+    return 0
+
+
+def _cmd_embed(args: argparse.Namespace) -> int:
+    from mmfp import tasks
+    from mmfp.config import load_params
+    from mmfp.text import TextEncoder
+
+    params = load_params(args.params, args.overrides)
+    data = tasks.load(tasks.check_task_name(args.task), params)
+    texts = [s.text for s in data.texts]
+    texts += [p for t in texts for p in data.paraphrases_train[t]] + [p for t in texts for p in data.paraphrases_heldout[t]]
+    enc = TextEncoder.from_params(params)
+    vecs = enc.encode(texts)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"task": data.name, "model": enc.model_name, "dim": int(vecs.shape[1]),
+                               "n_texts": len(texts), "encoded_now": enc.n_model_calls,
+                               "norm_mean": float(vecs.norm(dim=1).mean())}, indent=1))
+    tmp.replace(out)
+    print(f"{len(texts)} texts of {data.name} embedded ({enc.n_model_calls} new) -> {out}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from mmfp import tasks
+    from mmfp.config import load_params
+    from mmfp.report import collect_from_files, collect_from_mlflow, summarise, write_tables
+
+    params = load_params(args.params, args.overrides)
+    for task in args.task:
+        tasks.check_task_name(task)
+        if args.from_mlflow:
+            df = collect_from_mlflow(params, task)
+        else:
+            files = sorted((Path(args.metrics_dir) / task).glob("*/seed*.json"))
+            if not files:
+                raise MMFPError(f"no metrics files under {Path(args.metrics_dir) / task}; run `dvc repro` or `mmfp evaluate --out`")
+            df = collect_from_files(files)
+        for p in write_tables(summarise(df, task), task, Path(args.out)):
+            print(f"wrote {p}")
+    return 0
+
+
+def _cmd_classifier(args: argparse.Namespace) -> int:
+    from mmfp import tasks
+    from mmfp.classifiers import ClassifierConfig, load_or_train
+    from mmfp.config import load_params, resolve_path
+
+    params = load_params(args.params, args.overrides)
+    _threads(params)
+    task = tasks.check_task_name(args.task)
+    if task == "toy2d":
+        raise MMFPError("toy2d is scored geometrically; classifiers exist for pouring and waving")
+    ev = params["evaluation"]
+    out = Path(args.out) if args.out else resolve_path(params, ev["classifier_dir"]) / f"{task}.pt"
+    raw = {k: tuple(v) if isinstance(v, list) else v for k, v in ev["classifier"].items()}
+    _, acc = load_or_train(tasks.load(task, params), ClassifierConfig(**raw), out)
+    print(json.dumps({"task": task, "held_out_augmented_accuracy": acc, "checkpoint": str(out)}))
+    low = {k: v for k, v in acc.items() if v < 0.99}
+    if low:
+        print(f"warning: classifier accuracy below 99 % on augmented demos: {low}", file=sys.stderr)
+    return 0
+
+
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from mmfp import tasks
+    from mmfp.config import load_params
+    from mmfp.figures import plot_comparison, plot_flow_evolution, plot_latent_codes, plot_latent_samples, representative_texts
+    from mmfp.interface import load_checkpoint
+    from mmfp.text import TextEncoder
+
+    params = load_params(args.params, args.overrides)
+    _threads(params)
+    data = tasks.load(tasks.check_task_name(args.task), params)
+    folder = Path(args.models)
+    files = sorted(folder.glob(f"*/seed{args.seed}.pt"))
+    if not files:
+        raise MMFPError(f"no checkpoints {folder}/<method>/seed{args.seed}.pt; train first (dvc repro)")
+    enc = TextEncoder.from_params(params)
+    models = {f.parent.name: load_checkpoint(f).attach_text_encoder(enc) for f in files}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [plot_comparison(data, models, out / "comparison.png")]
+    if "mmfp" in models:
+        m = models["mmfp"]
+        texts = [s.text for s in data.texts]
+        with __import__("torch").no_grad():
+            written.append(plot_latent_codes(m.encode(data.trajectories), data, out / "mmfp_latent_and_text.png",
+                                             m.text_embedding(texts), texts))
+        written.append(plot_latent_samples(m, data, representative_texts(data), out / "mmfp_latent_samples.png"))
+        written.append(plot_flow_evolution(m, data, representative_texts(data)[0], out / "mmfp_flow_evolution.png"))
+    for p in written:
+        print(f"wrote {p}")
+    return 0
+
+
+QUICK_PROFILE = {
+    "seeds": "[0]",
+    "manifold.default.steps": "300",
+    "methods.mmfp.default.steps": "300",
+    "evaluation.n_samples": "20",
+    "evaluation.classifier.steps": "300",
+}
+
+
+def _cmd_quick_profile(args: argparse.Namespace) -> int:
+    from mmfp.config import load_params
+
+    params = load_params()
+    flags = dict(QUICK_PROFILE)
+    for name, node in params.get("methods", {}).items():
+        if isinstance(node, dict) and "default" in node and "steps" in node["default"]:
+            flags[f"methods.{name}.default.steps"] = "300"
+    print(" ".join(f"-S {k}={v}" for k, v in flags.items()))
+    return 0
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
@@ -102,7 +269,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     check_supported(args.method, args.task)
     run_id = train_method(params, args.task, args.method, args.seed, progress=not args.no_progress,
                           out=Path(args.out) if args.out else None,
-                          manifold_out=Path(args.manifold_out) if args.manifold_out else None)
+                          manifold_path=Path(args.manifold) if args.manifold else None)
     print(run_id)
     return 0
 
@@ -177,7 +344,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     texts = texts_from_file(Path(args.texts), data) if args.texts else None
     model, run_id = load_model(params, task, args.method, args.run, Path(args.checkpoint) if args.checkpoint else None)
     result = evaluate(model, data, params, texts, progress=not args.no_progress)
-    blob = {"task": task, "method": args.method, "run_id": run_id, **result.to_json()}
+    run_id = run_id or model.meta.get("run_id", "")
+    seed = model.meta.get("seed")
+    if seed is None and run_id:
+        from mmfp import tracking
+
+        seed = int(tracking.get_run(params, run_id).data.tags.get("seed", 0))
+    blob = {"task": task, "method": args.method, "seed": int(seed or 0), "run_id": run_id, **result.to_json()}
     if not args.no_mlflow and run_id:
         from mmfp.report_mlflow import log_evaluation
 
@@ -231,7 +404,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         commands = {"data": _cmd_data, "train": _cmd_train, "sample": _cmd_sample, "evaluate": _cmd_evaluate,
-                    "methods": _cmd_methods}
+                    "methods": _cmd_methods, "classifier": _cmd_classifier, "figures": _cmd_figures,
+                    "quick-profile": _cmd_quick_profile, "train-manifold": _cmd_train_manifold, "embed": _cmd_embed,
+                    "report": _cmd_report}
         if args.command in commands:
             return commands[args.command](args)
         raise MMFPError(f"unknown command {args.command!r}")

@@ -48,6 +48,8 @@ class EvalResult:
     sample_ms: float
     per_text: list[dict[str, Any]] = field(default_factory=list)
     classifier_accuracy: dict[str, float] = field(default_factory=dict)
+    ik_feasible: float | None = None
+    ik_feasible_demos: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -57,6 +59,8 @@ class EvalResult:
             "jerk": self.jerk,
             "sample_ms": self.sample_ms,
             "classifier_accuracy": self.classifier_accuracy,
+            "ik_feasible": self.ik_feasible,
+            "ik_feasible_demos": self.ik_feasible_demos,
             "per_text": self.per_text,
         }
 
@@ -144,6 +148,12 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
     scorer = Scorer(data, params)
     per_text, jerks, times = [], [], []
     hits: dict[str, list[np.ndarray]] = {}
+    ik_samples: list[torch.Tensor] = []
+    ik_cfg = None
+    if data.name == "pouring" and "ik" in params:
+        from mmfp.ik import IKConfig
+
+        ik_cfg = IKConfig.from_params(params["ik"])
     for item in tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False):
         t0 = time.perf_counter()
         x = model.sample([item.text], n, gen)[0]
@@ -159,7 +169,16 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
                 hits.setdefault(k, []).append(v)
                 row[f"acc_{k}"] = float(v.mean())
             jerks.append(jerk(x, data.space))
+            if ik_cfg is not None and item.level == 3:
+                ik_samples.append(x[: ik_cfg.samples_per_text])
         per_text.append(row)
+    ik_feasible = ik_demos = None
+    if ik_cfg is not None and ik_samples:
+        from mmfp.ik import PandaIK
+
+        solver = PandaIK(ik_cfg)
+        ik_feasible = solver.feasible_fraction(torch.cat(ik_samples).numpy())
+        ik_demos = solver.feasible_fraction(data.trajectories.numpy())
 
     def by_level(group: str) -> dict[str, float]:
         levels = sorted({r["level"] for r in per_text if r["group"] == group})
@@ -177,4 +196,6 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         sample_ms=1000.0 * float(np.median(times)),
         per_text=per_text,
         classifier_accuracy=scorer.classifier_accuracy,
+        ik_feasible=ik_feasible,
+        ik_feasible_demos=ik_demos,
     )

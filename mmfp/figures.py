@@ -4,7 +4,7 @@ and the flow's evolution from noise to trajectories."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -166,3 +166,35 @@ def training_figures(model, data: TaskData, out_dir: Path) -> list[Path]:
         paths.append(plot_latent_samples(model, data, representative_texts(data), out_dir / "latent_samples.png"))
         paths.append(plot_flow_evolution(model, data, representative_texts(data)[0], out_dir / "flow_evolution.png"))
     return paths
+
+
+def comparison_texts(data: TaskData) -> list[str]:
+    """The texts of the comparison figure: one per level, the deepest level twice."""
+    texts = representative_texts(data)
+    deepest = data.texts_of_level(max(s.level for s in data.texts))
+    if len(deepest) > 1:
+        texts.append(deepest[len(deepest) // 2].text)
+    return texts
+
+
+def plot_comparison(data: TaskData, models: dict[str, Any], out: str | Path, n: int = 20, seed: int = 0) -> Path:
+    """Samples of every method (rows) for the same texts (columns), demos of each text in black."""
+    from mmfp.paper import DISPLAY_NAMES, TABLE_ROWS
+
+    texts = comparison_texts(data)
+    order = [m for m in TABLE_ROWS.get(data.name, []) if m in models] + sorted(set(models) - set(TABLE_ROWS.get(data.name, [])))
+    fig = plt.figure(figsize=(3.8 * len(texts), 3.4 * len(order)))
+    for r, name in enumerate(order):
+        x = models[name].sample(texts, n, torch.Generator().manual_seed(seed))
+        for c, text in enumerate(texts):
+            ax = _new_axis(fig, len(order), len(texts), r * len(texts) + c + 1, data)
+            demos = data.demos_matching(data.text_spec(text).attributes)
+            draw_trajectories(ax, data, data.trajectories[demos].numpy(), "k", alpha=0.8, lw=1.2)
+            draw_trajectories(ax, data, x[c].numpy(), COLORS[r % 10], alpha=0.45)
+            if r == 0:
+                ax.set_title(_wrap(text), fontsize=8)
+            if c == 0:
+                ax.text2D(-0.1, 0.5, DISPLAY_NAMES.get(name, name), transform=ax.transAxes, rotation=90, va="center",
+                          fontsize=11) if data.name == "pouring" else ax.set_ylabel(DISPLAY_NAMES.get(name, name), fontsize=11)
+    fig.suptitle(f"{data.name}: samples of every method (colour) and the demos of each text (black)")
+    return _save(fig, out)

@@ -77,6 +77,7 @@ class LossModule(L.LightningModule):
         super().__init__()
         self.config = config
         self.spec = spec
+        self.meta: dict[str, Any] = {}  # provenance saved with the checkpoint (run id, seed, task)
 
     def setup_data(self, data: dict[str, Any]) -> None:
         """Called once before training with the full training tensors (fit normalisation here)."""
@@ -114,6 +115,7 @@ class LossModule(L.LightningModule):
             "spec": asdict(self.spec),
             "state_dict": self.state_dict(),
             "extra": self.extra_state(),
+            "meta": dict(self.meta),
         }
 
     def extra_state(self) -> dict[str, Any]:
@@ -140,6 +142,7 @@ class MotionMethod(LossModule):
 
     tasks: ClassVar[tuple[str, ...]] = ("toy2d", "pouring", "waving")
     needs_manifold: ClassVar[bool] = False  # two-stage methods reuse a trained motion manifold
+    params_section: ClassVar[str | None] = None  # methods.<section> in params.yaml; default: name
 
     def __init__(self, config: MethodConfig, spec: TaskSpec) -> None:
         super().__init__(config, spec)
@@ -231,5 +234,6 @@ def load_checkpoint(path: str | Path) -> LossModule:
     model = cls.from_checkpoint_parts(_config_from_dict(cls.config_cls, blob["config"]), spec, blob)
     model.load_state_dict(blob["state_dict"])
     model.load_extra_state(blob.get("extra", {}))
+    model.meta = dict(blob.get("meta", {}))
     model.eval()
     return model

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import torch
 
-from mmfp.geometry import mean_squared_jerk, se3_step_distance_sq
+from mmfp.geometry import ROTATION_WEIGHT, mean_squared_jerk
 
 
-def pairwise_distance_sq(x: torch.Tensor, y: torch.Tensor, space: str, chunk: int = 32) -> torch.Tensor:
+def pairwise_distance_sq(x: torch.Tensor, y: torch.Tensor, space: str) -> torch.Tensor:
     """d^2 for every pair: x (N, T, *Q), y (M, T, *Q) -> (N, M), float64."""
     x, y = x.double(), y.double()
     if space != "SE3":
@@ -19,11 +19,16 @@ def pairwise_distance_sq(x: torch.Tensor, y: torch.Tensor, space: str, chunk: in
         a, b = x.reshape(x.shape[0], -1), y.reshape(y.shape[0], -1)
         d = (a * a).sum(-1)[:, None] + (b * b).sum(-1)[None, :] - 2.0 * a @ b.T
         return d.clamp_min(0.0) / T
-    out = torch.empty(x.shape[0], y.shape[0], dtype=torch.float64)
-    for i in range(0, x.shape[0], chunk):
-        xi = x[i : i + chunk, None]  # (c, 1, T, 4, 4)
-        out[i : i + chunk] = se3_step_distance_sq(xi, y[None]).mean(-1)
-    return out
+    # tr(Rx^T Ry) is the dot product of the flattened rotations: one batched matmul over time.
+    # theta = acos((tr - 1) / 2) in float64 is accurate to ~1e-8 rad even for tiny angles.
+    T = x.shape[1]
+    rx = x[..., :3, :3].reshape(x.shape[0], T, 9).transpose(0, 1)  # (T, N, 9)
+    ry = y[..., :3, :3].reshape(y.shape[0], T, 9).transpose(0, 1)  # (T, M, 9)
+    cos = ((rx @ ry.transpose(1, 2) - 1.0) / 2.0).clamp(-1.0, 1.0)  # (T, N, M)
+    rot = torch.arccos(cos) ** 2
+    px, py = x[..., :3, 3].transpose(0, 1), y[..., :3, 3].transpose(0, 1)  # (T, N, 3), (T, M, 3)
+    pos = ((px * px).sum(-1)[:, :, None] + (py * py).sum(-1)[:, None, :] - 2.0 * px @ py.transpose(1, 2)).clamp_min(0)
+    return (ROTATION_WEIGHT * rot + pos).mean(0)
 
 
 def bandwidth(demos: torch.Tensor, space: str) -> float:

@@ -124,6 +124,7 @@ class MMFPNoReg(MMFP):
     """MMFP without the paraphrase robustness term (gamma = 0)."""
 
     name = "mmfp_noreg"
+    params_section = "mmfp"
 
     def __init__(self, config: LatentFlowConfig, spec: TaskSpec, manifold: MotionManifold) -> None:
         from dataclasses import replace

@@ -24,9 +24,11 @@ def flat_metrics(blob: dict[str, Any]) -> dict[str, float]:
 
 
 def log_evaluation(params: dict[str, Any], task: str, method: str, model_run_id: str, blob: dict[str, Any]) -> str:
+    """Log an evaluation as its own run (stage ``evaluate``), tagged with the evaluated model's run id.
+
+    The model run need not be in this store (DVC may have restored its checkpoint from cache)."""
     mlflow = tracking.setup(params)
-    model_run = mlflow.get_run(model_run_id)
-    seed = int(model_run.data.tags.get("seed", 0))
+    seed = int(blob.get("seed", 0))
     h = params_hash({"model_run": model_run_id, "evaluation": params.get("evaluation", {})})
     with tracking.run(params, task, method, seed, "evaluate", h, extra_tags={"model_run_id": model_run_id},
                       parent_run_id=None) as active:

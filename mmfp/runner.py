@@ -29,7 +29,9 @@ def merged_section(params: dict[str, Any], group: str, name: str | None, task: s
 
 
 def params_key(method: str) -> str:
-    return "mmfp" if method == "mmfp_noreg" else method
+    """The ``methods.<key>`` section a method reads (``params_section`` lets variants share one)."""
+    cls = get_method(method)
+    return cls.params_section or cls.name
 
 
 def method_config(params: dict[str, Any], method: str, task: str):
@@ -120,8 +122,8 @@ def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, pro
     h = manifold_hash(params, data.name, seed)
     if out is not None and Path(out).exists():
         m = load_checkpoint(out)
-        if isinstance(m, MotionManifold) and getattr(m, "params_hash", None) == h:
-            return m, ""
+        if isinstance(m, MotionManifold) and m.params_hash == h:
+            return m, m.meta.get("run_id", "")
     for run in tracking.find_runs(params, data.name, {"stage": "manifold", "params_hash": h}):
         try:
             path = tracking.download_checkpoint(params, run.info.run_id)
@@ -145,6 +147,7 @@ def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: 
         _log_params(mlflow, "manifold", raw)
         mlflow.log_param("seed", seed)
         model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress)
+        model.meta = {"run_id": active.info.run_id, "task": data.name, "seed": seed, "method": "manifold"}
         with torch.no_grad():
             from mmfp.geometry import trajectory_distance_sq
 
@@ -168,8 +171,12 @@ def _log_checkpoint(mlflow, model, out: Path | None) -> None:
 
 
 def train_method(params: dict[str, Any], task: str, method: str, seed: int, progress: bool = True,
-                 out: Path | None = None, manifold_out: Path | None = None) -> str:
-    """Train ``method`` on ``task`` with ``seed``; log one MLflow run per stage; return the run id."""
+                 out: Path | None = None, manifold_path: Path | None = None) -> str:
+    """Train ``method`` on ``task`` with ``seed``; log one MLflow run per stage; return the run id.
+
+    Two-stage methods use the manifold checkpoint at ``manifold_path`` when it exists (it must match
+    the task, seed and params), else reuse a matching finished MLflow run, else train one (and save
+    it at ``manifold_path`` when given)."""
     cls = check_supported(method, task)
     data = tasks.load(task, params)
     encoder = TextEncoder.from_params(params)
@@ -179,7 +186,10 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
     extra = {}
     manifold = None
     if cls.needs_manifold:
-        manifold, manifold_run = get_or_train_manifold(params, data, seed, progress=progress, out=manifold_out)
+        if manifold_path is not None and Path(manifold_path).exists():
+            manifold, manifold_run = load_manifold_file(params, data, seed, Path(manifold_path))
+        else:
+            manifold, manifold_run = get_or_train_manifold(params, data, seed, progress=progress, out=manifold_path)
         extra["manifold_run_id"] = manifold_run
         stage_hash = params_hash([stage_hash, manifold_hash(params, task, seed)])
     with tracking.run(params, task, method, seed, "model", stage_hash, extra_tags=extra) as active:
@@ -189,6 +199,7 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
         mlflow.log_params({"seed": seed, "text.model": params.get("text", {}).get("model", "")})
         model = fit_method(params, method, data, encoder, seed, manifold,
                            logger=_mlflow_logger(params, active.info.run_id), progress=progress)
+        model.meta = {"run_id": active.info.run_id, "task": task, "seed": seed, "method": method}
         _log_checkpoint(mlflow, model, out)
         from mmfp.figures import training_figures
 
@@ -209,6 +220,18 @@ def resolve_run(params: dict[str, Any], task: str, method: str, run_id: str | No
     if not runs:
         raise MMFPError(f"no finished {method} run for task {task}; train one: mmfp train --task {task} --method {method}")
     return runs[0].info.run_id
+
+
+def load_manifold_file(params: dict[str, Any], data: TaskData, seed: int, path: Path) -> tuple[MotionManifold, str]:
+    """A manifold checkpoint that must match this task, seed and params (DVC passes it as a dep)."""
+    m = load_checkpoint(path)
+    if not isinstance(m, MotionManifold):
+        raise MMFPError(f"{path} is not a motion manifold checkpoint")
+    h = manifold_hash(params, data.name, seed)
+    if m.params_hash != h:
+        raise MMFPError(f"{path} was trained for other params/seed than {data.name} seed {seed}; retrain it with "
+                        f"`mmfp train-manifold --task {data.name} --seed {seed} --out {path}`")
+    return m, m.meta.get("run_id", "")
 
 
 def load_model(params: dict[str, Any], task: str, method: str, run_id: str | None = None,

@@ -49,6 +49,11 @@ def tiny_params_file(tmp_dir, steps: int = 30) -> "Path":
         node["default"].update({"steps": steps, "steps_per_epoch": 10})
         if "velocity_hidden" in node["default"]:
             node["default"].update({"velocity_hidden": [32, 32], "text_hidden": [16], "ode_steps": 4})
+        if "encoder_hidden" in node["default"]:
+            node["default"].update({"encoder_hidden": [32], "decoder_hidden": [32], "text_hidden": [16]})
+        for key, small in {"hidden": [32, 32], "diffusion_steps": 10}.items():  # ddpm
+            if key in node["default"]:
+                node["default"][key] = small
     raw["evaluation"].update({"n_samples": 8})
     raw["evaluation"]["classifier"].update({"steps": 20, "n_test": 50})
     p = Path(tmp_dir) / "params.yaml"

@@ -55,3 +55,13 @@ def test_mmd_grows_with_shift():
     small = mmd2(x, x + 0.05, 0.1, "R2")
     large = mmd2(x, x + 0.5, 0.1, "R2")
     assert 0 < small < large
+
+
+def test_fast_se3_pairwise_matches_direct_formula(pouring):
+    from mmfp.geometry import trajectory_distance_sq
+
+    x = pouring.trajectories[:4].double()
+    y = pouring.trajectories[4:7].double()
+    fast = pairwise_distance_sq(x, y, "SE3")
+    direct = trajectory_distance_sq(x[:, None], y[None], "SE3")
+    assert torch.allclose(fast, direct, rtol=1e-6, atol=1e-9)

@@ -1,0 +1,99 @@
+"""Flow matching baseline (Lipman et al. 2022), trained directly in the (normalised, flat) trajectory space.
+
+x_1 is a whole trajectory as one vector of D = T * n numbers (:class:`mmfp.representation.TrajectoryCoordinates`,
+R^n tasks only; each joint optionally standardised, ``standardize``), x_0 ~ N(0, I), conditional OT path x_s = (1 - s) x_0 + s x_1 with target velocity
+x_1 - x_0 (:func:`mmfp.flow.straight_path`); a text-conditioned fully connected ELU net v(x_s, s, c) is
+trained with |v - (x_1 - x_0)|^2 (mean over coordinates). Sampling integrates dx/ds = v from s = 0 to 1
+with :func:`mmfp.flow.integrate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import torch
+
+from baselines._trajectory_common import (
+    FlatCoordinates,
+    FlatDataCache,
+    TextConditionedField,
+    check_net_sizes,
+    pick_pairs,
+    repeated_text_vectors,
+)
+from mmfp.errors import MMFPError
+from mmfp.flow import SOLVERS, integrate, straight_path
+from mmfp.interface import MethodConfig, MotionMethod, TaskSpec, register
+
+
+@dataclass
+class FMConfig(MethodConfig):
+    velocity_hidden: tuple[int, ...] = (512, 512, 512)
+    text_hidden: tuple[int, ...] = (128,)
+    text_embed_dim: int = 64
+    time_freqs: int = 4
+    batch_size: int = 128
+    standardize: bool = True  # per-coordinate unit RMS on top of TrajectoryCoordinates (see FlatCoordinates)
+    solver: str = "midpoint"
+    ode_steps: int = 20
+    rtol: float = 1e-5
+    atol: float = 1e-5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_net_sizes("fm", self.velocity_hidden, self.text_hidden, self.text_embed_dim, self.time_freqs,
+                        self.batch_size)
+        if self.solver not in SOLVERS:
+            raise MMFPError(f"fm: solver {self.solver!r} unknown; choose one of {SOLVERS}")
+        if self.ode_steps < 1:
+            raise MMFPError("fm: ode_steps must be >= 1")
+
+
+@register
+class FlowMatching(MotionMethod):
+    """Text-conditioned flow matching over whole trajectories in R^(T n)."""
+
+    name = "fm"
+    tasks = ("toy2d", "waving")
+    config_cls = FMConfig
+
+    def __init__(self, config: FMConfig, spec: TaskSpec) -> None:
+        super().__init__(config, spec)
+        if spec.space == "SE3":
+            raise MMFPError("fm is Euclidean; use rfm for SE(3) trajectories")
+        self.coords = FlatCoordinates(spec.space, spec.T, spec.q_shape)
+        D = self.coords.dim
+        self.velocity = TextConditionedField(D, spec.text_dim, config.text_hidden, config.text_embed_dim,
+                                             config.velocity_hidden, D, config.time_freqs)
+        self._cache = FlatDataCache()
+
+    def setup_data(self, data: dict[str, Any]) -> None:
+        self.coords.fit(data["x"], self.config.standardize)
+        self._cache = FlatDataCache()
+
+    def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        cfg: FMConfig = self.config
+        gen = batch.get("generator")
+        flat = self._cache.get(self.coords, batch["x"])
+        demo, c = pick_pairs(batch, cfg.batch_size, gen)
+        x1 = flat[demo]
+        x0 = torch.randn(x1.shape, generator=gen)
+        s = torch.rand(cfg.batch_size, generator=gen)
+        xs, target = straight_path(x0, x1, s)
+        loss = ((self.velocity(xs, c, s) - target) ** 2).mean()
+        return loss, {"flow_matching": loss.detach()}
+
+    @torch.no_grad()
+    def sample_flat(self, c: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """c (B, c_dim) -> x_1 (B, D) normalised flat samples."""
+        cfg: FMConfig = self.config
+        x0 = torch.randn(c.shape[0], self.coords.dim, generator=generator)
+        return integrate(lambda x, s: self.velocity(x, c, s), x0, method=cfg.solver, steps=cfg.ode_steps,
+                         rtol=cfg.rtol, atol=cfg.atol)
+
+    @torch.no_grad()
+    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        c = repeated_text_vectors(self, texts, n)
+        x = self.coords.from_flat(self.sample_flat(c, generator))
+        return x.reshape(len(texts), n, *x.shape[1:])

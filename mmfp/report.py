@@ -1,0 +1,178 @@
+"""Result tables (md, tex, csv) from per-seed metrics JSON files, or from MLflow runs alone.
+
+CSV: long format ``method,metric,column,mean,std,n_seeds,paper``; accuracies and IK feasibility are
+fractions in the CSV and percentages in md/tex. Every cell is mean ± std over seeds, the paper's value
+beside it; the best mean per column among our rows is bold.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from mmfp.errors import MMFPError
+from mmfp.paper import DISPLAY_NAMES, TABLE_ROWS, paper_value
+
+CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper"]
+HIGHER_IS_BETTER = {"accuracy", "ik_feasible"}
+SCALAR_METRICS = ("jerk", "sample_ms", "ik_feasible")
+
+
+def columns_of(task: str) -> list[tuple[str, str]]:
+    levels = ["level 1", "level 2"] if task == "toy2d" else ["level 1", "level 2", "level 3"]
+    cols = [("mmd", lv) for lv in levels]
+    if task != "toy2d":
+        cols += [("robust_mmd", lv) for lv in levels]
+    acc = {"toy2d": ["path", "passage"], "pouring": ["style", "direction", "both"], "waving": ["direction", "style", "both"]}
+    cols += [("accuracy", a) for a in acc[task]]
+    cols += [("jerk", "all"), ("sample_ms", "all")]
+    if task == "pouring":
+        cols.append(("ik_feasible", "all"))
+    return cols
+
+
+def long_rows(blob: dict[str, Any]) -> list[dict[str, Any]]:
+    """One evaluation JSON -> rows (metric, column, value)."""
+    rows = []
+    for metric in ("mmd", "robust_mmd", "accuracy"):
+        for col, v in blob.get(metric, {}).items():
+            rows.append({"metric": metric, "column": col, "value": float(v)})
+    for metric in SCALAR_METRICS:
+        if blob.get(metric) is not None:
+            rows.append({"metric": metric, "column": "all", "value": float(blob[metric])})
+    return rows
+
+
+def collect_from_files(files: Iterable[Path]) -> pd.DataFrame:
+    """Per-seed rows from metrics JSON files (keys task, method, seed + protocol keys)."""
+    rows = []
+    for f in files:
+        blob = json.loads(Path(f).read_text())
+        for r in long_rows(blob):
+            rows.append({"task": blob["task"], "method": blob["method"], "seed": int(blob["seed"]), **r})
+    return pd.DataFrame(rows, columns=["task", "method", "seed", "metric", "column", "value"])
+
+
+def collect_from_mlflow(params: dict[str, Any], task: str) -> pd.DataFrame:
+    """The same rows from the newest finished ``evaluate`` run per (method, seed) in MLflow."""
+    from mmfp import tracking
+
+    runs = tracking.find_runs(params, task, {"stage": "evaluate"})
+    seen, rows = set(), []
+    for run in runs:  # newest first
+        key = (run.data.tags["method"], run.data.tags["seed"])
+        if key in seen:
+            continue
+        seen.add(key)
+        for name, value in run.data.metrics.items():
+            metric, _, col = name.partition("/")
+            if metric in ("mmd", "robust_mmd", "accuracy"):
+                rows.append({"task": task, "method": key[0], "seed": int(key[1]), "metric": metric,
+                             "column": col.replace("_", " ") if metric != "accuracy" else col, "value": value})
+            elif metric in SCALAR_METRICS:
+                rows.append({"task": task, "method": key[0], "seed": int(key[1]), "metric": metric, "column": "all",
+                             "value": value})
+    return pd.DataFrame(rows, columns=["task", "method", "seed", "metric", "column", "value"])
+
+
+def summarise(df: pd.DataFrame, task: str) -> pd.DataFrame:
+    """Long table with mean, std (population over seeds), n_seeds and the paper's value."""
+    df = df[df["task"] == task]
+    out = []
+    methods = [m for m in TABLE_ROWS[task] if m in set(df["method"])] + sorted(set(df["method"]) - set(TABLE_ROWS[task]))
+    for method in methods:
+        for metric, col in columns_of(task):
+            vals = df[(df["method"] == method) & (df["metric"] == metric) & (df["column"] == col)]["value"].to_numpy()
+            if len(vals) == 0:
+                continue
+            out.append({"method": method, "metric": metric, "column": col, "mean": float(np.mean(vals)),
+                        "std": float(np.std(vals)), "n_seeds": int(len(vals)),
+                        "paper": paper_value(task, method, metric, col)})
+    return pd.DataFrame(out, columns=CSV_HEADER)
+
+
+def _fmt(metric: str, v: float | None, std: float | None = None) -> str:
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "–"
+    if metric in HIGHER_IS_BETTER:
+        s = f"{100 * v:.1f}"
+        return s if std is None else f"{s} ± {100 * std:.1f}"
+    if metric == "sample_ms":
+        s = f"{v:.1f}"
+        return s if std is None else f"{s} ± {std:.1f}"
+    if metric == "jerk":
+        s = f"{v:.2e}"
+        return s if std is None else f"{s} ± {std:.1e}"
+    s = f"{v:.3f}"
+    return s if std is None else f"{s} ± {std:.3f}"
+
+
+def _header(metric: str, col: str) -> str:
+    names = {"mmd": "MMD", "robust_mmd": "robust MMD", "accuracy": "acc.", "jerk": "jerk", "sample_ms": "ms / 100",
+             "ik_feasible": "IK ok %"}
+    return names[metric] if col == "all" else f"{names[metric]} {col.replace('level ', 'L')}"
+
+
+def _cells(summary: pd.DataFrame, task: str, bold) -> tuple[list[str], list[list[str]]]:
+    cols = [(m, c) for m, c in columns_of(task) if ((summary["metric"] == m) & (summary["column"] == c)).any()]
+    best = {}
+    for m, c in cols:
+        sub = summary[(summary["metric"] == m) & (summary["column"] == c)]
+        best[(m, c)] = sub["mean"].max() if m in HIGHER_IS_BETTER else sub["mean"].min()
+    rows = []
+    for method in summary["method"].unique():
+        row = [DISPLAY_NAMES.get(method, method)]
+        for m, c in cols:
+            sub = summary[(summary["method"] == method) & (summary["metric"] == m) & (summary["column"] == c)]
+            if sub.empty:
+                row.append("–")
+                continue
+            r = sub.iloc[0]
+            cell = _fmt(m, r["mean"], r["std"])
+            if np.isclose(r["mean"], best[(m, c)]):
+                cell = bold(cell)
+            paper = r["paper"]
+            if paper is not None and not (isinstance(paper, float) and np.isnan(paper)):
+                cell += f" ({_fmt(m, paper)})"
+            row.append(cell)
+        rows.append(row)
+    return ["method"] + [_header(m, c) for m, c in cols], rows
+
+
+def to_markdown(summary: pd.DataFrame, task: str) -> str:
+    head, rows = _cells(summary, task, lambda s: f"**{s}**")
+    n = sorted(set(summary["n_seeds"]))
+    lines = [f"Mean ± std over {', '.join(map(str, n))} seed(s); the paper's value in parentheses; "
+             "accuracies in %; best of our rows in bold.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def to_latex(summary: pd.DataFrame, task: str) -> str:
+    head, rows = _cells(summary, task, lambda s: f"\\textbf{{{s}}}")
+    esc = lambda s: s.replace("±", "$\\pm$").replace("%", "\\%").replace("–", "--")  # noqa: E731
+    lines = ["\\begin{tabular}{l" + "c" * (len(head) - 1) + "}", "\\toprule", " & ".join(esc(h) for h in head) + " \\\\",
+             "\\midrule"]
+    lines += [" & ".join(esc(c) for c in r) + " \\\\" for r in rows]
+    lines += ["\\bottomrule", "\\end{tabular}"]
+    return "\n".join(lines) + "\n"
+
+
+def write_tables(summary: pd.DataFrame, task: str, out_dir: Path) -> list[Path]:
+    if summary.empty:
+        raise MMFPError(f"no evaluation results for task {task}; run `mmfp evaluate` (or `dvc repro`) first")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext, text in (("csv", summary.to_csv(index=False)), ("md", to_markdown(summary, task)), ("tex", to_latex(summary, task))):
+        p = out_dir / f"{task}.{ext}"
+        tmp = p.with_suffix(f".{ext}.tmp")
+        tmp.write_text(text)
+        tmp.replace(p)
+        paths.append(p)
+    return paths

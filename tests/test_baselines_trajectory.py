@@ -1,0 +1,247 @@
+"""Closed-form checks of the trajectory-space baselines: DDPM schedule and posterior, the SE(3)
+geodesic of RFM, the FM straight path, and oracle-velocity sampling (no text model needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import torch
+from torch import nn
+
+from baselines.ddpm import DDPM, DDPMConfig, beta_schedule, posterior_mean, predict_x0, q_sample, schedule_terms
+from baselines.fm import FlowMatching, FMConfig
+from baselines.rfm import RFMConfig, RiemannianFlowMatching, poses, se3_geodesic, se3_step
+from mmfp.errors import MMFPError
+from mmfp.geometry import hat, so3_log
+from mmfp.interface import TaskSpec
+
+
+class FakeEncoder:
+    """Text -> fixed random vector (deterministic per text)."""
+
+    def __init__(self, dim: int) -> None:
+        self.dim = dim
+
+    def encode(self, texts):
+        return torch.stack([torch.randn(self.dim, generator=torch.Generator().manual_seed(hash(t) % 2**31)) for t in texts])
+
+
+def random_rotations(n: int, rng: np.random.Generator, scale: float = 1.0) -> torch.Tensor:
+    return torch.tensor(np.stack([pin.exp3(scale * rng.normal(size=3)) for _ in range(n)]))
+
+
+# ---- DDPM ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["linear", "cosine"])
+def test_schedule_alpha_bar_monotone(kind):
+    betas = beta_schedule(kind, 200, 5e-4, 0.1)
+    terms = schedule_terms(betas)
+    assert betas.shape == (200,) and (betas > 0).all() and (betas < 1).all()
+    abar = terms["abar"]
+    assert (abar[1:] < abar[:-1]).all() and abar[0] < 1 and abar[-1] > 0 and abar[-1] < 1e-3
+    assert torch.allclose(abar, torch.cumprod(1 - betas, 0))
+    assert terms["abar_prev"][0] == 1 and torch.equal(terms["abar_prev"][1:], abar[:-1])
+
+
+def test_cosine_schedule_matches_formula():
+    K, s = 50, 0.008
+    abar = schedule_terms(beta_schedule("cosine", K))["abar"]
+    f = lambda t: np.cos((t / K + s) / (1 + s) * np.pi / 2) ** 2  # noqa: E731
+    np.testing.assert_allclose(abar[:-1].numpy(), [f(t) / f(0) for t in range(1, K)], rtol=1e-10)
+
+
+def test_q_sample_mean_and_std():
+    terms = schedule_terms(beta_schedule("linear", 100, 1e-3, 0.2))
+    abar = terms["abar"]
+    t = torch.tensor([0, 10, 50, 99])
+    x0 = torch.tensor([[1.0, -2.0], [0.5, 3.0], [-1.0, 0.0], [2.0, 2.0]], dtype=torch.float64)
+    # closed form: the mean is sqrt(abar) x0, the noise enters with sqrt(1 - abar)
+    assert torch.allclose(q_sample(x0, t, torch.zeros_like(x0), abar), abar[t, None].sqrt() * x0)
+    eps = torch.ones_like(x0)
+    assert torch.allclose(q_sample(torch.zeros_like(x0), t, eps, abar), (1 - abar[t, None]).sqrt().expand_as(x0))
+    # empirical: 200k draws of q(x_t | x_0) at t = 10
+    g = torch.Generator().manual_seed(0)
+    n = 200_000
+    tt = torch.full((n,), 10)
+    xt = q_sample(x0[1].expand(n, 2), tt, torch.randn(n, 2, generator=g, dtype=torch.float64), abar)
+    assert torch.allclose(xt.mean(0), abar[10].sqrt() * x0[1], atol=0.01)
+    assert torch.allclose(xt.std(0), (1 - abar[10]).sqrt().expand(2), atol=0.01)
+    # x0 is recovered from (x_t, eps)
+    e = torch.randn(4, 2, generator=g, dtype=torch.float64)
+    assert torch.allclose(predict_x0(q_sample(x0, t, e, abar), t, e, abar), x0)
+
+
+def test_posterior_mean_is_bayes_and_ho_eq11():
+    terms = schedule_terms(beta_schedule("linear", 10, 0.05, 0.3))
+    b, a, ab, abp = (terms[k] for k in ("betas", "alphas", "abar", "abar_prev"))
+    x0 = torch.tensor([[1.0, -1.0, 0.5]], dtype=torch.float64)
+    xt = torch.tensor([[0.2, 0.4, -2.0]], dtype=torch.float64)
+    for k in range(1, 10):
+        t = torch.tensor([k])
+        # Gaussian conditioning: x_{t-1} ~ N(sqrt(abp) x0, 1 - abp), x_t | x_{t-1} ~ N(sqrt(a) x_{t-1}, b)
+        prec = 1 / (1 - abp[k]) + a[k] / b[k]
+        mean = (abp[k].sqrt() * x0 / (1 - abp[k]) + a[k].sqrt() * xt / b[k]) / prec
+        assert torch.allclose(posterior_mean(x0, xt, t, terms), mean)
+        assert torch.allclose(terms["posterior_var"][k], 1 / prec)
+        # Ho et al. eq. 11: mu = (x_t - b / sqrt(1 - abar) eps) / sqrt(a) with x0 = predict_x0(x_t, eps)
+        eps = torch.tensor([[0.3, -0.7, 1.1]], dtype=torch.float64)
+        mu = posterior_mean(predict_x0(xt, t, eps, ab), xt, t, terms)
+        assert torch.allclose(mu, (xt - b[k] / (1 - ab[k]).sqrt() * eps) / a[k].sqrt())
+    # a known number: K = 2, betas (0.1, 0.5): abar = (0.9, 0.45); at t = 1 mean = c0 x0 + ct xt
+    terms = schedule_terms(torch.tensor([0.1, 0.5], dtype=torch.float64))
+    c0 = 0.9**0.5 * 0.5 / 0.55
+    ct = 0.5**0.5 * 0.1 / 0.55
+    out = posterior_mean(torch.tensor([[2.0]], dtype=torch.float64), torch.tensor([[1.0]], dtype=torch.float64),
+                         torch.tensor([1]), terms)
+    assert out.item() == pytest.approx(2 * c0 + ct, abs=1e-12)
+    assert terms["posterior_var"][1].item() == pytest.approx(0.5 * 0.1 / 0.55, abs=1e-12)
+    assert terms["posterior_var"][0] == 0 and terms["coef_xt"][0] == 0
+    assert terms["coef_x0"][0].item() == pytest.approx(1.0, abs=1e-12)  # the last step returns x0_hat
+
+
+class OracleEps(nn.Module):
+    """The optimal eps for a point mass at x_star: (x_t - sqrt(abar_t) x_star) / sqrt(1 - abar_t)."""
+
+    def __init__(self, x_star: torch.Tensor, abar: torch.Tensor, K: int) -> None:
+        super().__init__()
+        self.x_star, self.abar, self.K = x_star, abar, K
+
+    def forward(self, x, c, s):
+        t = (s * self.K - 1).round().long()
+        a = self.abar[t].unsqueeze(-1)
+        return (x - a.sqrt() * self.x_star) / (1 - a).sqrt()
+
+
+def test_ddpm_oracle_sampling_returns_the_point_mass():
+    spec = TaskSpec("toy2d", "R2", 6, (2,), 8)
+    model = DDPM(DDPMConfig(hidden=(8,), text_hidden=(8,), diffusion_steps=30, batch_size=4), spec)
+    x = torch.randn(3, 6, 2, generator=torch.Generator().manual_seed(0))
+    model.setup_data({"x": x})
+    target = model.coords.to_flat(x[:1])
+    model.eps_net = OracleEps(target, model.abar, 30)
+    model.attach_text_encoder(FakeEncoder(8))
+    out = model.sample(["a", "b"], 5, torch.Generator().manual_seed(1))
+    assert out.shape == (2, 5, 6, 2)
+    assert torch.allclose(out, x[0].expand_as(out), atol=1e-4)
+
+
+def test_bad_configs_are_named():
+    with pytest.raises(MMFPError, match="schedule"):
+        DDPMConfig(schedule="quadratic")
+    with pytest.raises(MMFPError, match="solver"):
+        RFMConfig(solver="rk4")
+    with pytest.raises(MMFPError, match="unknown params keys"):
+        FMConfig.from_dict({"hiden": [3]})
+    with pytest.raises(MMFPError, match="SE"):
+        FlowMatching(FMConfig(), TaskSpec("pouring", "SE3", 4, (4, 4), 8))
+
+
+# ---- FM --------------------------------------------------------------------------------------
+def test_fm_loss_regresses_the_straight_path_target():
+    spec = TaskSpec("toy2d", "R2", 5, (2,), 8)
+    cfg = FMConfig(velocity_hidden=(8,), text_hidden=(8,), batch_size=6)
+    model = FlowMatching(cfg, spec)
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(3, 5, 2, generator=g)
+    batch = {"x": x, "pairs": torch.tensor([[0, 0], [1, 1], [2, 0]]), "text_vecs": torch.randn(2, 8, generator=g)}
+    model.setup_data(batch)
+    seen = {}
+
+    class Spy(nn.Module):
+        def forward(self, xs, c, s):
+            seen.update(xs=xs, s=s)
+            return torch.zeros_like(xs)
+
+    model.velocity = Spy()
+    loss, _ = model.compute_loss({**batch, "generator": torch.Generator().manual_seed(7)})
+    # replay the same draws: pairs, x0, s
+    g = torch.Generator().manual_seed(7)
+    pick = torch.randint(0, 3, (6,), generator=g)
+    x1 = model.coords.to_flat(x)[batch["pairs"][pick, 0]]
+    x0 = torch.randn(x1.shape, generator=g)
+    s = torch.rand(6, generator=g)
+    assert torch.allclose(seen["s"], s)
+    assert torch.allclose(seen["xs"], (1 - s[:, None]) * x0 + s[:, None] * x1)
+    assert torch.allclose(loss, ((x1 - x0) ** 2).mean())  # zero prediction: loss = |target|^2 = |x1 - x0|^2
+
+
+# ---- RFM -------------------------------------------------------------------------------------
+def test_se3_geodesic_endpoints_pin_and_constant_speed():
+    rng = np.random.default_rng(0)
+    R0, R1 = random_rotations(8, rng), random_rotations(8, rng)
+    p0, p1 = torch.tensor(rng.normal(size=(8, 3))), torch.tensor(rng.normal(size=(8, 3)))
+    R, p, w, v = se3_geodesic(R0, p0, R1, p1, torch.zeros(8))
+    assert torch.allclose(R, R0, atol=1e-10) and torch.allclose(p, p0)
+    R, p, _, _ = se3_geodesic(R0, p0, R1, p1, torch.ones(8))
+    assert torch.allclose(R, R1, atol=1e-8) and torch.allclose(p, p1)
+    s = torch.tensor(rng.uniform(size=8))
+    R, p, w, v = se3_geodesic(R0, p0, R1, p1, s)
+    for i in range(8):
+        w_pin = pin.log3(R0[i].numpy().T @ R1[i].numpy())
+        np.testing.assert_allclose(w[i].numpy(), w_pin, atol=1e-8)
+        np.testing.assert_allclose(R[i].numpy(), R0[i].numpy() @ pin.exp3(s[i].item() * w_pin), atol=1e-8)
+    assert torch.allclose(p, (1 - s[:, None]) * p0 + s[:, None] * p1)
+    assert torch.allclose(v, p1 - p0)
+    # constant speed: d(R_a, R_b) = |b - a| |omega|
+    Ra, _, _, _ = se3_geodesic(R0, p0, R1, p1, torch.full((8,), 0.2, dtype=torch.float64))
+    Rb, _, _, _ = se3_geodesic(R0, p0, R1, p1, torch.full((8,), 0.7, dtype=torch.float64))
+    dist = torch.linalg.norm(so3_log(Ra.transpose(-1, -2) @ Rb), dim=-1)
+    assert torch.allclose(dist, 0.5 * torch.linalg.norm(w, dim=-1), atol=1e-8)
+
+
+def test_se3_geodesic_velocity_is_finite_difference():
+    rng = np.random.default_rng(1)
+    R0, R1 = random_rotations(5, rng), random_rotations(5, rng)
+    p0, p1 = torch.tensor(rng.normal(size=(5, 3))), torch.tensor(rng.normal(size=(5, 3)))
+    h = 1e-6
+    for s in (0.1, 0.5, 0.9):
+        Ra, pa, w, v = se3_geodesic(R0, p0, R1, p1, torch.full((5,), s, dtype=torch.float64))
+        Rb, pb, _, _ = se3_geodesic(R0, p0, R1, p1, torch.full((5,), s + h, dtype=torch.float64))
+        assert torch.allclose(so3_log(Ra.transpose(-1, -2) @ Rb) / h, w, atol=1e-5)  # body frame
+        assert torch.allclose((Rb - Ra) / h, Ra @ hat(w), atol=1e-5)  # dR/ds = R_s [omega]_x
+        assert torch.allclose((pb - pa) / h, v, atol=1e-6)
+    # a full Euler step along the velocity lands on the end point
+    R, p = se3_step(R0, p0, w, v, 1.0)
+    assert torch.allclose(R, R1, atol=1e-8) and torch.allclose(p, p1)
+
+
+class OracleVelocity(nn.Module):
+    """Normalised geodesic velocity from the current poses to fixed poses x1, over the remaining time."""
+
+    def __init__(self, model: RiemannianFlowMatching, x1: torch.Tensor) -> None:
+        super().__init__()
+        self._model = [model]  # not a submodule (the model owns this one)
+        self.x1 = x1
+
+    def forward(self, flat, c, s):
+        model = self._model[0]
+        x = model.coords.from_flat(flat)
+        R, p = x[..., :3, :3], x[..., :3, 3]
+        R1, p1 = self.x1[..., :3, :3], self.x1[..., :3, 3]
+        rem = (1 - torch.as_tensor(s)).reshape(-1, 1, 1)
+        w = so3_log(R.transpose(-1, -2) @ R1) / rem
+        v = (p1 - p) / rem
+        return (torch.cat([w, v], -1) * model._metric()).reshape(flat.shape[0], -1)
+
+
+@pytest.mark.parametrize("solver", ["euler", "midpoint"])
+def test_rfm_oracle_sampling_reaches_the_target_and_loss_target(solver):
+    rng = np.random.default_rng(2)
+    T = 4
+    spec = TaskSpec("pouring", "SE3", T, (4, 4), 8)
+    model = RiemannianFlowMatching(RFMConfig(velocity_hidden=(8,), text_hidden=(8,), batch_size=5, solver=solver,
+                                             ode_steps=7, base_std=0.5), spec)
+    x = poses(random_rotations(3 * T, rng, 0.3).reshape(3, T, 3, 3).float(),
+              torch.tensor(rng.normal(size=(3, T, 3)), dtype=torch.float32))
+    model.setup_data({"x": x})
+    model.velocity = OracleVelocity(model, x[1])
+    model.attach_text_encoder(FakeEncoder(8))
+    out = model.sample(["a"], 3, torch.Generator().manual_seed(0))
+    assert out.shape == (1, 3, T, 4, 4)
+    assert torch.allclose(out, x[1].expand_as(out), atol=1e-4)
+    R = out[..., :3, :3].double()
+    assert (R.transpose(-1, -2) @ R - torch.eye(3, dtype=torch.float64)).abs().max() < 1e-5
+    # the loss regresses exactly this oracle velocity at s (s = 0 is the geodesic's own velocity)
+    batch = {"x": x, "pairs": torch.tensor([[1, 0]]), "text_vecs": torch.zeros(1, 8), "generator": torch.Generator()}
+    loss, _ = model.compute_loss(batch)
+    assert loss.item() < 1e-6
