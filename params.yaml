@@ -69,32 +69,33 @@ tasks:
     yaw_jitter_deg: 4.0       # uniform +- per demo on the base yaw
     styles:
       # wave(t) = scale * (joint_amplitude * sin(theta - phase_lag) + bob_amplitude * cos(2 (theta - phase_lag)))
-      # theta = 2 pi frequency_hz * time + random phase; scale ~ U(amplitude_scale)
+      # theta = 2 pi frequency_hz * (time - wave onset) + phase ~ U(+-phase_jitter); scale ~ U(amplitude_scale)
       very big:               # large sweeps: base + upper arm roll, shoulder/elbow bob -> arc
         joint_amplitude: [0.15, 0.0, 0.5, 0.0, -0.15, 0.0, 0.2]
         bob_amplitude: [0.0, -0.04, 0.0, 0.15, 0.0, 0.0, 0.0]
         phase_lag: [0.0, 0.0, 0.0, 0.0, 0.3, 0.3, 0.5]
         amplitude_scale: [0.85, 1.15]
-        frequency_hz: [0.4, 0.5]
+        frequency_hz: [0.42, 0.47]
       big:                    # medium: upper arm + forearm roll
         joint_amplitude: [0.0, 0.0, 0.28, 0.0, -0.25, 0.0, 0.3]
         bob_amplitude: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         phase_lag: [0.0, 0.0, 0.0, 0.0, 0.3, 0.3, 0.5]
         amplitude_scale: [0.85, 1.15]
-        frequency_hz: [0.55, 0.7]
+        frequency_hz: [0.58, 0.64]
       small:                  # wrist-dominated: forearm roll with the bent wrist, a little flap
         joint_amplitude: [0.0, 0.0, 0.05, 0.0, -0.36, 0.1, 0.3]
         bob_amplitude: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         phase_lag: [0.0, 0.0, 0.0, 0.0, 0.2, 0.6, 0.5]
         amplitude_scale: [0.85, 1.15]
-        frequency_hz: [0.65, 0.8]
+        frequency_hz: [0.70, 0.77]
     timing:                   # fractions of the trajectory, each ~ U(range) per demo
-      raise_start: [0.02, 0.06]
-      raise_duration: [0.13, 0.18]
-      return_start: [0.74, 0.78]
-      return_duration: [0.13, 0.18]
+      raise_start: [0.03, 0.05]
+      raise_duration: [0.14, 0.17]
+      return_start: [0.75, 0.77]
+      return_duration: [0.14, 0.17]
       wave_overlap: [0.0, 0.03]   # the wave fades in this much before the hand is up (out after return starts)
       wave_ramp: [0.06, 0.09]     # duration of the wave's fade in / out
+    phase_jitter: 0.6          # rad, uniform +- on the wave's phase at its onset
     wave_window: [0.35, 0.65]  # fraction of T inside every demo's steady wave (checks, features)
     limit_margin: 0.05         # rad kept from every joint limit (validated)
 
@@ -133,7 +134,9 @@ methods:
       gamma: 1.0
       batch_size: 256
       paraphrase_batch: 128
-      paraphrase_condition_prob: 0.0
+      # beyond the paper: half of the flow-matching pairs are conditioned on a training paraphrase of
+      # the annotation instead of the annotation itself (pouring robust MMD L1 0.217 -> 0.174, seed 0)
+      paraphrase_condition_prob: 0.5
       text_norm: none
       solver: midpoint
       ode_steps: 20
@@ -158,16 +161,16 @@ methods:
       beta_start: 1.0e-3
       beta_end: 0.2
       variance: posterior
-      clip_x0: 0.0
+      clip_x0: 5.0            # clamp x0_hat while sampling (Ho et al.'s sampler clips to the data range): ~1.1 max |x0| of the demos
       batch_size: 128
       standardize: true
       steps: 6000
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    toy2d: {}
-    pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3 min on one thread
-    waving: {batch_size: 64, steps: 2500}     # D = 5040; ~3-4 min on one thread
+    toy2d: {clip_x0: 4.0}                     # demos' max |x0| = 3.6
+    pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6
+    waving: {batch_size: 64, steps: 2500, clip_x0: 5.8}   # D = 5040; ~3-4 min on one thread; max |x0| = 5.3
   fm:     # baselines/fm.py: flow matching in flat normalised trajectory coordinates (R^n tasks)
     default:
       velocity_hidden: [512, 512, 512]
@@ -211,15 +214,15 @@ methods:
       text_hidden: [128]
       encoder_hidden: [512, 256, 128]
       decoder_hidden: [128, 256, 512]
-      beta: 1.0e-3
+      beta: 0.1         # tuned on toy2d over {1e-3, 1e-2, 0.1, 1}: 1 collapses the posterior
       batch_size: 128
       steps: 3000
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
     toy2d: {}
-    pouring: {}
-    waving: {}
+    pouring: {batch_size: 32, steps: 2000}   # ~45-65 ms/step on one thread
+    waving: {batch_size: 32, steps: 2000}
   mmp:     # conditional-decoder motion manifold + GMM prior fitted after training (Lee et al. 2023)
     default:
       latent_dim: 3
@@ -242,9 +245,9 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    toy2d: {}
-    pouring: {}
-    waving: {}
+    toy2d: {}                # 4 passages
+    pouring: {batch_size: 32, n_mixup: 32, steps: 2000, gmm_components: 10}   # 2 styles x 5 directions
+    waving: {batch_size: 32, n_mixup: 32, steps: 2000, gmm_components: 15}    # 5 directions x 3 styles
   mmp_diffusion:   # mmp_diffusion_ve / _vp1 / _vp2: MMFP's manifold + latent diffusion (path fixed by the method)
     default:
       text_dim: 3
@@ -303,3 +306,6 @@ ik:
   position_tolerance: 0.01             # [m]
   rotation_tolerance_deg: 3.0
   time_stride: 4                       # check every k-th pose
+
+study:
+  storage: sqlite:///studies/optuna.db   # any RDB URL (postgresql://...) or journal:FILE for several local workers

@@ -12,7 +12,9 @@ prod_{k <= t} (1 - beta_k)). A text-conditioned fully connected ELU net eps(x_t,
 the simple epsilon loss |eps - eps_hat|^2 (mean over coordinates). Sampling is ancestral:
 x_{t-1} = mu~_t(x_t, x0_hat) + sigma_t z, with the posterior mean
 mu~_t = sqrt(abar_{t-1}) beta_t / (1 - abar_t) x0_hat + sqrt(alpha_t) (1 - abar_{t-1}) / (1 - abar_t) x_t
-and sigma_t^2 the posterior variance beta~_t (or beta_t).
+and sigma_t^2 the posterior variance beta~_t (or beta_t). As in Ho et al.'s sampler, x0_hat may be clamped
+to the data range (``clip_x0``, normalised units): without it the plain-MLP denoiser's small eps errors are
+amplified by prod 1 / sqrt(alpha_t) along the chain and samples diverge.
 """
 
 from __future__ import annotations

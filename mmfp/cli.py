@@ -98,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--metrics-dir", default="metrics", help="folder of <task>/<method>/seed<S>.json files")
     rep.add_argument("--from-mlflow", action="store_true", help="read the newest evaluate runs from MLflow instead")
     rep.add_argument("--out", default="reports/tables")
+    rep.add_argument("--readme", default=None, help="also replace the <!-- table:TASK --> block of this file")
     _add_common(rep)
 
     clf = sub.add_parser("classifier", help="train a task's attribute classifiers (for the accuracy columns)")
@@ -111,6 +112,31 @@ def build_parser() -> argparse.ArgumentParser:
     fig.add_argument("--seed", type=int, default=0, help="which seed's checkpoints to draw")
     fig.add_argument("--out", required=True, help="output folder")
     _add_common(fig)
+
+    st = sub.add_parser("study", help="Optuna studies: launch, list, best, plot")
+    ssub = st.add_subparsers(dest="study_command", parser_class=_Parser, required=True)
+    for name in ("launch", "worker"):
+        sp = ssub.add_parser(name, help="run trials (launch: with --workers processes)" if name == "launch" else argparse.SUPPRESS)
+        sp.add_argument("name")
+        sp.add_argument("--n-trials", type=int, default=None, help="total finished trials to reach (default: the study's)")
+        sp.add_argument("--timeout", type=float, default=None, help="seconds")
+        sp.add_argument("--storage", default=None, help="default sqlite:///studies/optuna.db; any RDB URL or journal:FILE")
+        sp.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
+        sp.add_argument("--parent-run", default=None, help=argparse.SUPPRESS)
+        _add_common(sp)
+    sl = ssub.add_parser("list", help="studies in a storage")
+    sl.add_argument("--storage", default=None)
+    _add_common(sl)
+    sb = ssub.add_parser("best", help="print the best trial; write its params to studies/best/NAME.yaml")
+    sb.add_argument("name")
+    sb.add_argument("--storage", default=None)
+    sb.add_argument("--apply", action="store_true", help="also write the best values into params.yaml")
+    _add_common(sb)
+    spl = ssub.add_parser("plot", help="history, importances, parallel coordinates under reports/studies/NAME/")
+    spl.add_argument("name")
+    spl.add_argument("--storage", default=None)
+    spl.add_argument("--out", default="reports/studies")
+    _add_common(spl)
 
     sub.add_parser("quick-profile", help="print `-S key=value` flags for a minutes-long `dvc exp run`")
 
@@ -172,8 +198,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
             if not files:
                 raise MMFPError(f"no metrics files under {Path(args.metrics_dir) / task}; run `dvc repro` or `mmfp evaluate --out`")
             df = collect_from_files(files)
-        for p in write_tables(summarise(df, task), task, Path(args.out)):
+        paths = write_tables(summarise(df, task), task, Path(args.out))
+        for p in paths:
             print(f"wrote {p}")
+        if args.readme:
+            from mmfp.report import update_readme
+
+            update_readme(Path(args.readme), task, paths[1].read_text())
+            print(f"updated the {task} table in {args.readme}")
     return 0
 
 
@@ -228,6 +260,122 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     for p in written:
         print(f"wrote {p}")
     return 0
+
+
+def _storage(params: dict, url: str | None) -> str:
+    from mmfp.config import resolve_path
+
+    if url:
+        return url
+    default = params.get("study", {}).get("storage", "sqlite:///studies/optuna.db")
+    if default.startswith("sqlite:///") and not default.startswith("sqlite:////"):
+        default = "sqlite:///" + str(resolve_path(params, default[len("sqlite:///"):]).resolve())
+    return default
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    import subprocess
+
+    from mmfp.config import load_params
+    from mmfp.study import get_study, open_study, optimize, parent_run, study_names
+
+    params = load_params(args.params, getattr(args, "overrides", []))
+    storage = _storage(params, args.storage)
+    c = args.study_command
+    if c == "list":
+        import optuna
+
+        for summary in optuna.get_all_study_summaries(storage=storage):
+            best = summary.best_trial.value if summary.best_trial is not None else None
+            print(f"{summary.study_name:24s} trials={summary.n_trials:4d} best={best}")
+        if not study_names():
+            print("no study definitions")
+        return 0
+    defn = get_study(args.name)
+    if c in ("launch", "worker"):
+        _threads(params)
+        if c == "launch" and args.workers > 1:
+            if storage.startswith("sqlite"):
+                raise MMFPError("SQLite is not for parallel workers: pass --storage postgresql://... or journal:FILE")
+            parent = parent_run(params, defn)
+            open_study(defn, storage)  # create it once before the workers race
+            base = [sys.executable, "-m", "mmfp.cli", "study", "worker", args.name, "--storage", storage,
+                    "--parent-run", parent] + (["--params", args.params] if args.params else [])
+            for o in args.overrides:
+                base += ["--set", o]
+            if args.n_trials is not None:
+                base += ["--n-trials", str(args.n_trials)]
+            if args.timeout is not None:
+                base += ["--timeout", str(args.timeout)]
+            procs = [subprocess.Popen(base) for _ in range(args.workers)]
+            codes = [p.wait() for p in procs]
+            if any(codes):
+                raise MMFPError(f"a study worker failed (exit codes {codes})")
+            study = open_study(defn, storage)
+        else:
+            study = optimize(defn, params, storage, args.n_trials, args.timeout, args.parent_run)
+        states = [t.state.name for t in study.trials]
+        print(json.dumps({"study": defn.name, "trials": len(states), **{s: states.count(s) for s in sorted(set(states))}}))
+        return 0
+    study = open_study(defn, storage)
+    complete = [t for t in study.trials if t.state.name == "COMPLETE"]
+    if not complete:
+        raise MMFPError(f"study {defn.name} has no completed trial yet; run `mmfp study launch {defn.name}`")
+    if c == "best":
+        from mmfp.study import trial_params  # noqa: F401  (same override semantics as the trials)
+
+        best = study.best_trials[0] if len(defn.directions) > 1 else study.best_trial
+        values = defn.suggest(_FixedTrial(best.params))
+        out = Path(params["_params_dir"]) / "studies" / "best" / f"{defn.name}.yaml"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        import yaml
+
+        out.write_text(yaml.safe_dump({"study": defn.name, "trial": best.number, "values": list(best.values),
+                                       "overrides": values}, sort_keys=False))
+        print(json.dumps({"trial": best.number, "values": best.values, "params": best.params}, indent=1))
+        print(f"wrote {out}")
+        if args.apply:
+            _apply_overrides(Path(params["_params_dir"]) / "params.yaml", values)
+            print("applied to params.yaml (the pipeline reruns the affected stages)")
+        return 0
+    from mmfp.study_plots import plot_study
+
+    for p in plot_study(study, Path(args.out) / defn.name):
+        print(f"wrote {p}")
+    return 0
+
+
+class _FixedTrial:
+    """Replays a finished trial's params through a study's suggest function."""
+
+    def __init__(self, values: dict) -> None:
+        self.values = values
+
+    def _get(self, name, *a, **k):
+        return self.values[name]
+
+    suggest_int = suggest_float = suggest_categorical = _get
+
+
+def _apply_overrides(path: Path, values: dict) -> None:
+    """Write dotted overrides into params.yaml, keeping its comments (ruamel round trip)."""
+    from ruamel.yaml import YAML
+
+    y = YAML()
+    y.preserve_quotes = True
+    doc = y.load(path.read_text())
+    for dotted, value in values.items():
+        node = doc
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            if node.get(part) is None:
+                node[part] = {}
+            node = node[part]
+        node[parts[-1]] = value
+    tmp = path.with_suffix(".yaml.tmp")
+    with open(tmp, "w") as fh:
+        y.dump(doc, fh)
+    tmp.replace(path)
 
 
 QUICK_PROFILE = {
@@ -405,7 +553,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         commands = {"data": _cmd_data, "train": _cmd_train, "sample": _cmd_sample, "evaluate": _cmd_evaluate,
                     "methods": _cmd_methods, "classifier": _cmd_classifier, "figures": _cmd_figures,
-                    "quick-profile": _cmd_quick_profile, "train-manifold": _cmd_train_manifold, "embed": _cmd_embed,
+                    "quick-profile": _cmd_quick_profile, "study": _cmd_study, "train-manifold": _cmd_train_manifold, "embed": _cmd_embed,
                     "report": _cmd_report}
         if args.command in commands:
             return commands[args.command](args)

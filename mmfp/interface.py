@@ -57,14 +57,36 @@ class MethodConfig:
         unknown = sorted(set(raw) - names)
         if unknown:
             raise MMFPError(f"{cls.__name__}: unknown params keys {unknown}; valid keys: {sorted(names)}")
+        import typing
+
+        hints = typing.get_type_hints(cls)
         kwargs = {}
         for f in fields(cls):
             if f.name in raw:
-                v = raw[f.name]
-                if isinstance(v, list):
-                    v = tuple(v)
-                kwargs[f.name] = v
+                kwargs[f.name] = _coerce(cls.__name__, f.name, raw[f.name], hints.get(f.name))
         return cls(**kwargs)
+
+
+def _coerce(owner: str, key: str, value: Any, hint: Any) -> Any:
+    """Convert a params value to the field's type (YAML reads 1e-4 as a string), or fail naming the key."""
+    try:
+        if hint is float:
+            return float(value)
+        if hint is int and not isinstance(value, bool):
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError
+            return int(value)
+        if hint is bool:
+            if isinstance(value, bool):
+                return value
+            raise ValueError
+        if hint is str:
+            return str(value)
+        if isinstance(value, list):
+            return tuple(value)
+        return value
+    except (TypeError, ValueError):
+        raise MMFPError(f"{owner}.{key}: {value!r} is not a valid {getattr(hint, '__name__', hint)}") from None
 
 
 class LossModule(L.LightningModule):

@@ -121,7 +121,8 @@ class MMFP(MotionMethod):
 
 @register
 class MMFPNoReg(MMFP):
-    """MMFP without the paraphrase robustness term (gamma = 0)."""
+    """MMFP without the paraphrase robustness term (gamma = 0); it sees no paraphrases at all, so the
+    paraphrase conditioning of the flow loss is off too."""
 
     name = "mmfp_noreg"
     params_section = "mmfp"
@@ -129,4 +130,4 @@ class MMFPNoReg(MMFP):
     def __init__(self, config: LatentFlowConfig, spec: TaskSpec, manifold: MotionManifold) -> None:
         from dataclasses import replace
 
-        super().__init__(replace(config, gamma=0.0), spec, manifold)
+        super().__init__(replace(config, gamma=0.0, paraphrase_condition_prob=0.0), spec, manifold)

@@ -176,3 +176,16 @@ def write_tables(summary: pd.DataFrame, task: str, out_dir: Path) -> list[Path]:
         tmp.replace(p)
         paths.append(p)
     return paths
+
+
+def update_readme(readme: Path, task: str, table_md: str) -> None:
+    """Replace the text between ``<!-- table:TASK -->`` and ``<!-- /table:TASK -->`` in ``readme``."""
+    text = Path(readme).read_text()
+    start, end = f"<!-- table:{task} -->", f"<!-- /table:{task} -->"
+    if start not in text or end not in text:
+        raise MMFPError(f"{readme} has no {start} ... {end} block; add one where the {task} table goes")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    tmp = Path(readme).with_suffix(".tmp")
+    tmp.write_text(f"{head}{start}\n{table_md}{end}{tail}")
+    tmp.replace(readme)

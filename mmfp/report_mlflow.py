@@ -17,8 +17,8 @@ def flat_metrics(blob: dict[str, Any]) -> dict[str, float]:
     for key in ("mmd", "robust_mmd", "accuracy", "classifier_accuracy"):
         for col, v in blob.get(key, {}).items():
             out[f"{key}/{col.replace(' ', '_')}"] = float(v)
-    for key in ("jerk", "sample_ms"):
-        if key in blob:
+    for key in ("jerk", "sample_ms", "ik_feasible", "ik_feasible_demos"):
+        if blob.get(key) is not None:
             out[key] = float(blob[key])
     return out
 

@@ -125,3 +125,11 @@ def download_checkpoint(params: dict[str, Any], run_id: str) -> Path:
         return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path="model/model.pt"))
     except Exception:
         raise MMFPError(f"run {run_id} has no model/model.pt artifact; was it a training run?") from None
+
+
+def find_runs_any_status(params: dict[str, Any], task: str, filters: dict[str, str]) -> list[Any]:
+    """Runs of a task whose tags equal ``filters`` (any status), newest first."""
+    mlflow = setup(params)
+    exp = experiment_id(params, task)
+    query = " and ".join(f"tags.{k} = '{v}'" for k, v in filters.items())
+    return mlflow.search_runs([exp], filter_string=query, order_by=["attributes.start_time DESC"], output_format="list")

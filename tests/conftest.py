@@ -51,6 +51,9 @@ def tiny_params_file(tmp_dir, steps: int = 30) -> "Path":
             node["default"].update({"velocity_hidden": [32, 32], "text_hidden": [16], "ode_steps": 4})
         if "encoder_hidden" in node["default"]:
             node["default"].update({"encoder_hidden": [32], "decoder_hidden": [32], "text_hidden": [16]})
+        for block in node.values():  # task blocks may set their own budget
+            if isinstance(block, dict) and "steps" in block:
+                block["steps"] = steps
         for key, small in {"hidden": [32, 32], "diffusion_steps": 10}.items():  # ddpm
             if key in node["default"]:
                 node["default"][key] = small

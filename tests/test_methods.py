@@ -74,7 +74,7 @@ def test_training_is_deterministic(tiny, encoder):
 
 def test_noreg_forces_gamma_zero(tiny, encoder):
     model, _ = _build(tiny, encoder, "mmfp_noreg", "toy2d")
-    assert model.config.gamma == 0.0
+    assert model.config.gamma == 0.0 and model.config.paraphrase_condition_prob == 0.0
     assert method_config(tiny, "mmfp", "toy2d").gamma > 0
 
 

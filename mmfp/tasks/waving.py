@@ -248,8 +248,10 @@ def _one_demo(cfg: dict[str, Any], direction: str, style: str, rng: np.random.Ge
     bob = np.asarray(st["bob_amplitude"], dtype=float) * scale
     lag = np.asarray(st["phase_lag"], dtype=float)
     freq = _uniform(rng, st["frequency_hz"]) * float(_get(cfg, "duration_s"))  # cycles per trajectory
-    phase0 = rng.uniform(0.0, 2.0 * np.pi)
-    theta = 2.0 * np.pi * freq * t[:, None] + phase0 - lag[None, :]
+    # the wave starts where the fade-in starts, in a similar phase (people begin a wave the same way)
+    jitter = float(_get(cfg, "phase_jitter"))
+    phase0 = rng.uniform(-jitter, jitter)
+    theta = 2.0 * np.pi * freq * (t[:, None] - w0) + phase0 - lag[None, :]
     wave = amp[None, :] * np.sin(theta) + bob[None, :] * np.cos(2.0 * theta)
 
     return home[None, :] + s[:, None] * (raised - home)[None, :] + env[:, None] * wave

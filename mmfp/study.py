@@ -1,0 +1,212 @@
+"""Optuna studies: tune MMFP and the baselines the same way.
+
+A study definition (``studies/*.py``) gives a search space (params overrides per trial), a fixed trial
+budget, directions and a default trial count. A trial trains on the task with part of the training
+paraphrases held back, and scores *validation texts* (those held-back paraphrases; never the held-out
+paraphrases of robust MMD): objective = mean validation MMD over levels + (1 - mean accuracy), to be
+minimised (a documented scalarisation; both terms are in [0, 2] and equal weight). Each trial is a
+nested MLflow run under one parent run per study. Storage: ``sqlite:///studies/optuna.db`` by default,
+any RDB URL (PostgreSQL for many workers/machines).
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import pkgutil
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from mmfp.errors import MMFPError
+
+Suggest = Callable[[Any], dict[str, Any]]  # optuna.Trial -> {"dotted.params.key": value}
+
+
+@dataclass(frozen=True)
+class StudyDefinition:
+    name: str
+    task: str
+    method: str
+    suggest: Suggest
+    budget: dict[str, Any] = field(default_factory=dict)  # fixed overrides for every trial (shorter runs)
+    directions: tuple[str, ...] = ("minimize",)
+    n_trials: int = 30
+    timeout: float | None = None
+    n_samples: int = 50  # samples per validation text
+    val_fraction: float = 0.34  # share of each text's training paraphrases held back for validation
+    seed: int = 0
+
+
+_STUDIES: dict[str, StudyDefinition] = {}
+
+
+def register_study(defn: StudyDefinition) -> StudyDefinition:
+    _STUDIES[defn.name] = defn
+    return defn
+
+
+def _load_definitions() -> None:
+    import studies
+
+    for info in pkgutil.iter_modules(studies.__path__):
+        if not info.name.startswith("_"):
+            importlib.import_module(f"studies.{info.name}")
+
+
+def study_names() -> list[str]:
+    _load_definitions()
+    return sorted(_STUDIES)
+
+
+def get_study(name: str) -> StudyDefinition:
+    _load_definitions()
+    if name not in _STUDIES:
+        raise MMFPError(f"unknown study {name!r}; choose one of: {', '.join(sorted(_STUDIES))}")
+    return _STUDIES[name]
+
+
+def set_nested(params: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``a.b.c`` in params; intermediate task blocks may be created, top-level sections must exist."""
+    parts = dotted.split(".")
+    if parts[0] not in params:
+        raise MMFPError(f"study override {dotted!r}: params.yaml has no section {parts[0]!r}")
+    node = params
+    for p in parts[:-1]:
+        if node.get(p) is None:
+            node[p] = {}
+        node = node[p]
+    node[parts[-1]] = value
+
+
+def validation_split(data, fraction: float):
+    """(data with fewer training paraphrases, validation EvalTexts from the held-back ones)."""
+    from mmfp.evaluate import EvalText
+
+    train = copy.copy(data)
+    train.paraphrases_train = {}
+    val = []
+    for spec in data.texts:
+        ps = list(data.paraphrases_train[spec.text])
+        k = max(1, round(fraction * len(ps)))
+        train.paraphrases_train[spec.text] = ps[:-k]
+        val += [EvalText(p, dict(spec.attributes), "seen") for p in ps[-k:]]
+    return train, val
+
+
+def scalarise(result) -> float:
+    """Mean validation MMD over levels + (1 - mean accuracy over the task's accuracy columns)."""
+    import numpy as np
+
+    mmd = float(np.mean(list(result.mmd.values())))
+    acc = float(np.mean(list(result.accuracy.values()))) if result.accuracy else 0.0
+    return mmd + (1.0 - acc)
+
+
+def trial_params(defn: StudyDefinition, base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
+    params = copy.deepcopy(base)
+    for k, v in {**defn.budget, **values}.items():
+        set_nested(params, k, v)
+    return params
+
+
+def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id: str | None) -> float:
+    """Train and score one trial; logged as a nested MLflow run."""
+    import optuna
+
+    from mmfp import tasks, tracking
+    from mmfp.config import params_hash
+    from mmfp.evaluate import evaluate
+    from mmfp.interface import get_method
+    from mmfp.runner import _mlflow_logger, fit_manifold, fit_method
+    from mmfp.text import TextEncoder
+
+    values = defn.suggest(trial)
+    params = trial_params(defn, base, values)
+    data = tasks.load(defn.task, params)
+    train, val_texts = validation_split(data, defn.val_fraction)
+    encoder = TextEncoder.from_params(params)
+    with tracking.run(params, defn.task, defn.method, defn.seed, "study-trial", params_hash(values),
+                      extra_tags={"study": defn.name, "trial": str(trial.number)}, parent_run_id=parent_run_id) as active:
+        import mlflow
+
+        mlflow.log_params({k: v for k, v in values.items()})
+        manifold = fit_manifold(params, train, defn.seed, progress=False) if get_method(defn.method).needs_manifold else None
+        callbacks = []
+        if len(defn.directions) == 1:
+            from optuna_integration import PyTorchLightningPruningCallback
+
+            callbacks.append(PyTorchLightningPruningCallback(trial, monitor="val/loss"))
+        try:
+            model = fit_method(params, defn.method, train, encoder, defn.seed, manifold, progress=False,
+                               logger=_mlflow_logger(params, active.info.run_id), callbacks=callbacks)
+        except optuna.TrialPruned:
+            mlflow.set_tag("optuna_state", "PRUNED")
+            raise
+        result = evaluate(model, data, params, texts=val_texts, n_samples=defn.n_samples, progress=False)
+        value = scalarise(result)
+        from mmfp.report_mlflow import flat_metrics
+
+        mlflow.log_metrics({f"val_{k}": v for k, v in flat_metrics(result.to_json()).items()})
+        mlflow.log_metric("objective", value)
+        trial.set_user_attr("mlflow_run_id", active.info.run_id)
+        return value
+
+
+def storage_for(url: str):
+    """An Optuna storage; RDB URLs get heartbeats so that a killed worker's trial is retried."""
+    import optuna
+    from optuna.storages import RetryFailedTrialCallback
+
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
+    if url.startswith("sqlite:///"):
+        from pathlib import Path
+
+        Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
+    return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=90,
+                                      failed_trial_callback=RetryFailedTrialCallback(max_retry=1))
+
+
+def open_study(defn: StudyDefinition, storage_url: str):
+    import optuna
+
+    kwargs = dict(study_name=defn.name, storage=storage_for(storage_url), load_if_exists=True,
+                  sampler=optuna.samplers.TPESampler(seed=defn.seed, n_startup_trials=8))
+    if len(defn.directions) == 1:
+        return optuna.create_study(direction=defn.directions[0],
+                                   pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5), **kwargs)
+    return optuna.create_study(directions=list(defn.directions), **kwargs)
+
+
+def parent_run(params: dict[str, Any], defn: StudyDefinition) -> str:
+    """The study's parent MLflow run (reused when the study resumes)."""
+    from mmfp import tracking
+
+    runs = tracking.find_runs_any_status(params, defn.task, {"stage": "study", "study": defn.name})
+    if runs:
+        return runs[0].info.run_id
+    mlflow = tracking.setup(params)
+    exp = tracking.experiment_id(params, defn.task)
+    run = mlflow.MlflowClient().create_run(exp, run_name=f"study-{defn.name}", tags={
+        "task": defn.task, "method": defn.method, "stage": "study", "study": defn.name, "seed": str(defn.seed),
+        "git_commit": tracking.git_commit(params.get("_params_dir")), "params_hash": "", "dvc_stage": ""})
+    return run.info.run_id
+
+
+def optimize(defn: StudyDefinition, params: dict[str, Any], storage_url: str, n_trials: int | None,
+             timeout: float | None, parent_run_id: str | None = None) -> Any:
+    """Run trials in this process until the study has ``n_trials`` finished trials (resumable)."""
+    import optuna
+
+    study = open_study(defn, storage_url)
+    parent = parent_run_id or parent_run(params, defn)
+    target = n_trials if n_trials is not None else defn.n_trials
+    done = sum(t.state.is_finished() for t in study.trials)
+    remaining = max(0, target - done)
+    if remaining:
+        study.optimize(lambda t: run_trial(defn, params, t, parent), n_trials=remaining,
+                       timeout=timeout if timeout is not None else defn.timeout, catch=(Exception,),
+                       callbacks=[optuna.study.MaxTrialsCallback(target, states=None)])
+    return study

@@ -1,0 +1,1 @@
+"""Optuna study definitions, one module per method family (see mmfp.study)."""

@@ -1,0 +1,33 @@
+"""MMFP on each task: latent dim m, text dim p, eta, delta, gamma, learning rates, widths."""
+
+from __future__ import annotations
+
+from mmfp.study import StudyDefinition, register_study
+
+TRIAL_BUDGET = {
+    "toy2d": {"manifold.toy2d.steps": 1500, "methods.mmfp.toy2d.steps": 4000},
+    "pouring": {"manifold.pouring.steps": 1500, "methods.mmfp.pouring.steps": 4000},
+    "waving": {"manifold.waving.steps": 1500, "methods.mmfp.waving.steps": 4000},
+}
+
+
+def _space(task: str):
+    def suggest(trial) -> dict:
+        width = trial.suggest_categorical("velocity_width", [128, 256, 512])
+        return {
+            f"manifold.{task}.latent_dim": trial.suggest_int("latent_dim", 2, 6),
+            f"manifold.{task}.eta": trial.suggest_float("eta", 1e-6, 1e-2, log=True),
+            f"manifold.{task}.delta": trial.suggest_float("delta", 1e-4, 1.0, log=True),
+            f"manifold.{task}.lr": trial.suggest_float("manifold_lr", 3e-4, 3e-3, log=True),
+            f"methods.mmfp.{task}.text_dim": trial.suggest_int("text_dim", 2, 8),
+            f"methods.mmfp.{task}.gamma": trial.suggest_float("gamma", 1e-2, 10.0, log=True),
+            f"methods.mmfp.{task}.lr": trial.suggest_float("flow_lr", 3e-4, 3e-3, log=True),
+            f"methods.mmfp.{task}.velocity_hidden": [width] * 3,
+        }
+
+    return suggest
+
+
+for _task in ("toy2d", "pouring", "waving"):
+    register_study(StudyDefinition(name=f"mmfp-{_task}", task=_task, method="mmfp", suggest=_space(_task),
+                                   budget=TRIAL_BUDGET[_task], n_trials=30))

@@ -1,0 +1,77 @@
+"""Report tables from fixture metrics, and the same tables rebuilt from MLflow runs alone."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from mmfp.cli import main
+from mmfp.report import CSV_HEADER, collect_from_files, summarise
+
+ACC = {"style": 0.9, "direction": 0.8, "both": 0.7}
+
+
+def _blob(method: str, seed: int, shift: float) -> dict:
+    return {
+        "task": "pouring", "method": method, "seed": seed, "run_id": "",
+        "mmd": {"level 1": 0.1 + shift, "level 2": 0.2 + shift, "level 3": 0.3 + shift},
+        "robust_mmd": {"level 1": 0.15 + shift, "level 2": 0.25 + shift, "level 3": 0.35 + shift},
+        "accuracy": {k: v - shift for k, v in ACC.items()},
+        "jerk": 1e-4, "sample_ms": 12.0, "ik_feasible": 0.5,
+    }
+
+
+@pytest.fixture()
+def metrics_dir(tmp_path):
+    d = tmp_path / "metrics"
+    for method, base in (("mmfp", 0.0), ("mmp", 0.05)):
+        for seed, s in ((0, 0.0), (1, 0.02)):
+            f = d / "pouring" / method / f"seed{seed}.json"
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_text(json.dumps(_blob(method, seed, base + s)))
+    return d
+
+
+def test_summary_means_stds_and_paper(metrics_dir):
+    df = collect_from_files(sorted(metrics_dir.glob("pouring/*/seed*.json")))
+    s = summarise(df, "pouring")
+    assert list(s.columns) == CSV_HEADER
+    row = s[(s.method == "mmfp") & (s.metric == "mmd") & (s.column == "level 3")].iloc[0]
+    assert row["mean"] == pytest.approx(0.31) and row["std"] == pytest.approx(0.01) and row["n_seeds"] == 2
+    assert row["paper"] == pytest.approx(0.007)
+    assert list(s.method.unique()) == ["mmp", "mmfp"]  # the paper's row order
+
+
+def test_cli_writes_md_tex_csv_with_bold_best(metrics_dir, tmp_path, capsys):
+    out = tmp_path / "tables"
+    assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out)]) == 0
+    csv = pd.read_csv(out / "pouring.csv")
+    assert list(csv.columns) == CSV_HEADER
+    md = (out / "pouring.md").read_text()
+    mmfp_line = next(l for l in md.splitlines() if l.startswith("| MMFP "))
+    assert "**0.110 ± 0.010**" in mmfp_line  # MMFP has the lowest level-1 MMD
+    assert "(0.042)" in mmfp_line  # paper value beside it
+    assert "\\textbf{" in (out / "pouring.tex").read_text()
+
+
+def test_report_from_mlflow_matches_metrics(metrics_dir, tmp_path, tiny_params, capsys):
+    from mmfp.config import load_params
+    from mmfp.report_mlflow import log_evaluation
+
+    params = load_params(tiny_params)
+    for f in sorted(metrics_dir.glob("pouring/*/seed*.json")):
+        blob = json.loads(f.read_text())
+        log_evaluation(params, "pouring", blob["method"], "", blob)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(a)]) == 0
+    assert main(["report", "--task", "pouring", "--from-mlflow", "--params", str(tiny_params), "--out", str(b)]) == 0
+    fa, fb = pd.read_csv(a / "pouring.csv"), pd.read_csv(b / "pouring.csv")
+    pd.testing.assert_frame_equal(fa, fb)
+    assert (a / "pouring.md").read_text() == (b / "pouring.md").read_text()
+
+
+def test_missing_metrics_is_a_clear_error(tmp_path, capsys):
+    assert main(["report", "--task", "waving", "--metrics-dir", str(tmp_path)]) == 2
+    assert "no metrics files" in capsys.readouterr().err

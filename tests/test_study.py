@@ -1,0 +1,64 @@
+"""Optuna studies on tiny budgets: trials land as nested MLflow runs, failures are FAIL, studies resume."""
+
+from __future__ import annotations
+
+import optuna
+import pytest
+
+from mmfp.config import load_params
+from mmfp.study import StudyDefinition, get_study, optimize, register_study, study_names, validation_split
+
+
+def _suggest(trial):
+    return {"methods.mmfp.toy2d.gamma": trial.suggest_float("gamma", 0.1, 1.0, log=True)}
+
+
+def _failing(trial):
+    g = trial.suggest_float("gamma", 0.1, 1.0)
+    if trial.number == 0:
+        return {"methods.mmfp.toy2d.lr": "not-a-number"}  # the config rejects it: the trial fails
+    return {"methods.mmfp.toy2d.gamma": g}
+
+
+def test_definitions_cover_every_task_for_mmfp_and_each_family():
+    names = set(study_names())
+    assert {"mmfp-toy2d", "mmfp-pouring", "mmfp-waving"} <= names
+    assert {"tcvae-pouring", "mmp-waving", "ddpm-waving", "fm-toy2d", "rfm-pouring"} <= names
+    trial = optuna.trial.FixedTrial({"latent_dim": 3, "eta": 1e-4, "delta": 1e-2, "manifold_lr": 1e-3, "text_dim": 3,
+                                     "gamma": 1.0, "flow_lr": 1e-3, "velocity_width": 256})
+    values = get_study("mmfp-pouring").suggest(trial)
+    assert values["manifold.pouring.latent_dim"] == 3 and values["methods.mmfp.pouring.velocity_hidden"] == [256] * 3
+
+
+def test_validation_texts_come_from_training_paraphrases(toy2d):
+    train, val = validation_split(toy2d, 0.34)
+    held = {p for ps in toy2d.paraphrases_heldout.values() for p in ps}
+    kept = {p for ps in train.paraphrases_train.values() for p in ps}
+    assert val and not ({v.text for v in val} & held) and not ({v.text for v in val} & kept)
+    assert all(len(ps) >= 1 for ps in train.paraphrases_train.values())
+
+
+def test_study_runs_logs_and_resumes(tiny_params, tmp_path):
+    params = load_params(tiny_params)
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    defn = register_study(StudyDefinition(name="test-toy2d", task="toy2d", method="mmfp", suggest=_suggest,
+                                          n_trials=2, n_samples=4))
+    study = optimize(defn, params, storage, n_trials=1, timeout=None)
+    assert [t.state.name for t in study.trials] == ["COMPLETE"]
+    study = optimize(defn, params, storage, n_trials=2, timeout=None)  # resumes: one more trial
+    assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
+    from mmfp import tracking
+
+    trials = tracking.find_runs(params, "toy2d", {"stage": "study-trial", "study": "test-toy2d"})
+    parents = tracking.find_runs_any_status(params, "toy2d", {"stage": "study", "study": "test-toy2d"})
+    assert len(trials) == 2 and len(parents) == 1
+    assert all(r.data.tags["mlflow.parentRunId"] == parents[0].info.run_id for r in trials)
+    assert all("objective" in r.data.metrics for r in trials)
+
+
+def test_failing_trial_is_recorded_and_study_goes_on(tiny_params, tmp_path):
+    params = load_params(tiny_params)
+    defn = register_study(StudyDefinition(name="test-fail", task="toy2d", method="mmfp", suggest=_failing,
+                                          n_trials=2, n_samples=4))
+    study = optimize(defn, params, f"sqlite:///{tmp_path / 'o.db'}", n_trials=2, timeout=None)
+    assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE"]
