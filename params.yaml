@@ -1,6 +1,6 @@
 # Every number that matters. Paths are relative to this file's folder.
 seeds: [0, 1, 2]
-threads: 2
+threads: 1   # torch threads per process (the pipeline runs one stage at a time)
 
 # which (task, method) pairs the pipeline trains and evaluates: the rows of the paper's tables
 pipeline:
@@ -146,9 +146,11 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    toy2d: {}
+    # more steps where the latent targets are more scattered (seed 0: toy2d path valid 98.0 % at 8000
+    # steps -> 99.4 % at 12000; waving style accuracy 84.6 % at 8000 -> 93.6 % at 16000)
+    toy2d: {steps: 12000}
     pouring: {}
-    waving: {}
+    waving: {steps: 24000}
   # --- trajectory-space baselines (ddpm, fm, rfm) ---
   ddpm:   # baselines/ddpm.py: DDPM in flat normalised trajectory coordinates (SE(3): local exp coords)
     default:
