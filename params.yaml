@@ -139,7 +139,7 @@ methods:
       paraphrase_condition_prob: 0.5
       text_norm: none
       solver: midpoint
-      ode_steps: 20
+      ode_steps: 10           # 10 midpoint steps = 20 as good on toy2d (path valid 98.9 % both, seed 0)
       rtol: 1.0e-5
       atol: 1.0e-5
       steps: 8000
