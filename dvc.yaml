@@ -199,8 +199,8 @@ stages:
       - ik
       - tasks.${item.run.task}
     metrics:
-      - metrics/${item.run.task}/${item.run.method}/seed${item.seed}.json:
-          cache: false
+      # cached, so that DVC's run-cache can restore an evaluation without rerunning it
+      - metrics/${item.run.task}/${item.run.method}/seed${item.seed}.json
 
   report:
     foreach: [toy2d, pouring, waving]

@@ -104,12 +104,23 @@ class AttributeClassifier(nn.Module):
         return {k: [self.attribute_values[k][i] for i in head(f).argmax(-1).tolist()] for k, head in self.heads.items()}
 
 
+def data_fingerprint(data) -> str:
+    """Hash of the demonstrations and their attributes: a cached classifier must match the data."""
+    import hashlib
+    import json
+
+    h = hashlib.sha256(data.trajectories.numpy().tobytes())
+    h.update(json.dumps(data.attributes, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
 def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeClassifier, dict[str, float]]:
     """A task's classifier from ``path`` if it was trained with the same config, else train and save it."""
     clf = AttributeClassifier(data.space, data.horizon, tuple(data.trajectories.shape[2:]), data.attribute_values, cfg)
+    fingerprint = data_fingerprint(data)
     if path.exists():
         blob = torch.load(path, map_location="cpu", weights_only=False)
-        if blob["config"] == asdict(cfg) and blob["n_demos"] == data.n_demos:
+        if blob["config"] == asdict(cfg) and blob.get("data") == fingerprint:
             clf.load_state_dict(blob["state_dict"])
             clf.eval()
             return clf, blob["test_accuracy"]
@@ -117,6 +128,7 @@ def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeCla
     clf.eval()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    torch.save({"config": asdict(cfg), "n_demos": data.n_demos, "state_dict": clf.state_dict(), "test_accuracy": acc}, tmp)
+    torch.save({"config": asdict(cfg), "data": fingerprint, "n_demos": data.n_demos, "state_dict": clf.state_dict(),
+                "test_accuracy": acc}, tmp)
     tmp.replace(path)
     return clf, acc

@@ -428,13 +428,15 @@ def _threads(params: dict) -> None:
     torch.set_num_threads(int(params.get("threads", 1)))
 
 
-def _check_out(path: str | None, suffix: str, flag: str) -> Path | None:
+def _check_out(path: str | None, suffix: str, flag: str, create_parent: bool = False) -> Path | None:
     if path is None:
         return None
     p = Path(path)
     if p.suffix.lower() != suffix:
         raise MMFPError(f"{flag} {p}: give a {suffix} file name")
-    if not p.parent.exists():
+    if create_parent:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    elif not p.parent.exists():
         raise MMFPError(f"{flag} {p}: folder {p.parent} does not exist")
     return p
 
@@ -487,7 +489,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from mmfp.runner import check_supported
 
     check_supported(args.method, task)
-    out = _check_out(args.out, ".json", "--out")
+    out = _check_out(args.out, ".json", "--out", create_parent=True)
     data = tasks.load(task, params)
     texts = texts_from_file(Path(args.texts), data) if args.texts else None
     model, run_id = load_model(params, task, args.method, args.run, Path(args.checkpoint) if args.checkpoint else None)

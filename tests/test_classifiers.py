@@ -1,0 +1,31 @@
+"""Attribute classifiers: augmentation keeps shapes, the cache is keyed by config and data."""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+
+from mmfp.classifiers import ClassifierConfig, load_or_train, time_warp
+
+
+def test_time_warp_keeps_ends_and_shape():
+    seq = torch.linspace(0, 1, 50).reshape(1, 50, 1).repeat(8, 1, 2)
+    out = time_warp(seq, 0.1, torch.Generator().manual_seed(0))
+    assert out.shape == seq.shape
+    assert torch.allclose(out[:, 0], seq[:, 0]) and torch.allclose(out[:, -1], seq[:, -1], atol=1e-6)
+    assert (out[:, 1:, 0] >= out[:, :-1, 0] - 1e-6).all()  # monotone
+
+
+def test_cache_is_reused_only_for_same_config_and_data(pouring, tmp_path):
+    cfg = ClassifierConfig(steps=5, n_test=10, hidden=(8,))
+    path = tmp_path / "clf.pt"
+    load_or_train(pouring, cfg, path)
+    stamp = path.stat().st_mtime_ns
+    load_or_train(pouring, cfg, path)
+    assert path.stat().st_mtime_ns == stamp  # reused
+    other = copy.copy(pouring)
+    other.trajectories = pouring.trajectories.clone()
+    other.trajectories[0, :, :3, 3] += 0.01
+    load_or_train(other, cfg, path)
+    assert path.stat().st_mtime_ns != stamp  # other data: retrained
