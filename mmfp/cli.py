@@ -176,8 +176,8 @@ def _cmd_embed(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps({"task": data.name, "model": enc.model_name, "dim": int(vecs.shape[1]),
-                               "n_texts": len(texts), "encoded_now": enc.n_model_calls,
-                               "norm_mean": float(vecs.norm(dim=1).mean())}, indent=1))
+                               "n_texts": len(texts), "norm_mean": round(float(vecs.norm(dim=1).mean()), 6)},
+                              indent=1))  # deterministic: a DVC dependency of every training stage
     tmp.replace(out)
     print(f"{len(texts)} texts of {data.name} embedded ({enc.n_model_calls} new) -> {out}")
     return 0
