@@ -107,8 +107,9 @@ def _fmt(metric: str, v: float | None, std: float | None = None) -> str:
     if metric == "jerk":
         s = f"{v:.2e}"
         return s if std is None else f"{s} ± {std:.1e}"
-    s = f"{v:.3f}"
-    return s if std is None else f"{s} ± {std:.3f}"
+    digits = 3 if abs(v) >= 0.01 else 4  # small MMDs (e.g. 0.0002) keep a significant digit
+    s = f"{v:.{digits}f}"
+    return s if std is None else f"{s} ± {std:.{digits}f}"
 
 
 def _header(metric: str, col: str) -> str:
