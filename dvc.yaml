@@ -181,26 +181,86 @@ stages:
       - artifacts/models/waving/${item.method}/seed${item.seed}.pt
 
   # ---- evaluation: one metrics JSON per (task, method, seed) ----
-  evaluate:
+  train_baseline_toy2d:
     matrix:
-      run: ${pipeline.runs}
+      method: [ddpm, fm, tcvae, mmp]
       seed: ${seeds}
     cmd: >-
-      mmfp evaluate --task ${item.run.task} --method ${item.run.method} --no-progress
-      --checkpoint artifacts/models/${item.run.task}/${item.run.method}/seed${item.seed}.pt
-      --out metrics/${item.run.task}/${item.run.method}/seed${item.seed}.json
+      mmfp train --task toy2d --method ${item.method} --seed ${item.seed} --no-progress
+      --out artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
     deps:
-      - artifacts/models/${item.run.task}/${item.run.method}/seed${item.seed}.pt
+      - data/toy2d
+      - artifacts/text/toy2d.json
+      - baselines/${item.method}.py
+    params:
+      - threads
+      - text
+      - tasks.toy2d
+      - methods.${item.method}.default
+      - methods.${item.method}.toy2d
+    outs:
+      - artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
+
+  # ---- evaluation: one metrics JSON per (task, method, seed) ----
+  evaluate_toy2d:
+    matrix:
+      method: ${pipeline.methods.toy2d}
+      seed: ${seeds}
+    cmd: >-
+      mmfp evaluate --task toy2d --method ${item.method} --no-progress
+      --checkpoint artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
+      --out metrics/toy2d/${item.method}/seed${item.seed}.json
+    deps:
+      - artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
       - mmfp/evaluate.py
       - mmfp/metrics.py
+    params:
+      - evaluation
+      - tasks.toy2d
+    metrics:
+      - metrics/toy2d/${item.method}/seed${item.seed}.json
+
+  evaluate_pouring:
+    matrix:
+      method: ${pipeline.methods.pouring}
+      seed: ${seeds}
+    cmd: >-
+      mmfp evaluate --task pouring --method ${item.method} --no-progress
+      --checkpoint artifacts/models/pouring/${item.method}/seed${item.seed}.pt
+      --out metrics/pouring/${item.method}/seed${item.seed}.json
+    deps:
+      - artifacts/models/pouring/${item.method}/seed${item.seed}.pt
+      - mmfp/evaluate.py
+      - mmfp/metrics.py
+      - mmfp/classifiers.py
+      - artifacts/classifiers/pouring.pt
       - mmfp/ik.py
     params:
       - evaluation
+      - tasks.pouring
       - ik
-      - tasks.${item.run.task}
     metrics:
-      # cached, so that DVC's run-cache can restore an evaluation without rerunning it
-      - metrics/${item.run.task}/${item.run.method}/seed${item.seed}.json
+      - metrics/pouring/${item.method}/seed${item.seed}.json
+
+  evaluate_waving:
+    matrix:
+      method: ${pipeline.methods.waving}
+      seed: ${seeds}
+    cmd: >-
+      mmfp evaluate --task waving --method ${item.method} --no-progress
+      --checkpoint artifacts/models/waving/${item.method}/seed${item.seed}.pt
+      --out metrics/waving/${item.method}/seed${item.seed}.json
+    deps:
+      - artifacts/models/waving/${item.method}/seed${item.seed}.pt
+      - mmfp/evaluate.py
+      - mmfp/metrics.py
+      - mmfp/classifiers.py
+      - artifacts/classifiers/waving.pt
+    params:
+      - evaluation
+      - tasks.waving
+    metrics:
+      - metrics/waving/${item.method}/seed${item.seed}.json
 
   report:
     foreach: [toy2d, pouring, waving]

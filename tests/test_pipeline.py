@@ -30,10 +30,12 @@ def test_stages_call_only_the_cli_and_declare_params():
 def test_pipeline_runs_are_registered_methods_supporting_their_task(params):
     from mmfp.interface import get_method
 
-    for run in params["pipeline"]["runs"]:
-        assert run["task"] in get_method(run["method"]).tasks
+    runs = {(task, m) for task, methods in params["pipeline"]["methods"].items() for m in methods}
+    for task, method in runs:
+        assert task in get_method(method).tasks, (task, method)
     paper_rows = {("toy2d", m) for m in ("mmp_diffusion_ve", "mmp_diffusion_vp1", "mmp_diffusion_vp2", "mmfp")}
-    assert paper_rows <= {(r["task"], r["method"]) for r in params["pipeline"]["runs"]}
+    paper_rows |= {(t, m) for t in ("pouring", "waving") for m in ("ddpm", "tcvae", "mmp", "mmfp_noreg", "mmfp")}
+    assert paper_rows | {("pouring", "rfm"), ("waving", "fm")} <= runs
 
 
 def test_every_trained_model_is_evaluated(params):
@@ -44,7 +46,12 @@ def test_every_trained_model_is_evaluated(params):
             for method in stage["matrix"].get("method", [name.removeprefix("train_")]):
                 for task in stage["matrix"].get("task", [stage["cmd"].split("--task ")[1].split()[0]]):
                     trained.add((task, method))
-    evaluated = {(r["task"], r["method"]) for r in params["pipeline"]["runs"]}
+    evaluated = set()
+    for name, stage in stages.items():
+        if name.startswith("evaluate_"):
+            task = name.removeprefix("evaluate_")
+            assert stage["matrix"]["method"] == f"${{pipeline.methods.{task}}}", name
+            evaluated |= {(task, m) for m in params["pipeline"]["methods"][task]}
     assert trained == evaluated
 
 
