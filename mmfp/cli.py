@@ -277,9 +277,14 @@ def _cmd_study(args: argparse.Namespace) -> int:
     import subprocess
 
     from mmfp.config import load_params
-    from mmfp.study import get_study, open_study, optimize, parent_run, study_names
+    from mmfp.study import get_study, open_study, optimize, parent_run, study_names, trial_params
 
-    params = load_params(args.params, getattr(args, "overrides", []))
+    overrides = getattr(args, "overrides", [])
+    trial_command = args.study_command in ("launch", "worker")
+    # trials apply --set after the study's budget (so a user can shrink or grow it): keep them aside
+    params = load_params(args.params, [] if trial_command else overrides)
+    if trial_command:
+        params["_overrides"] = list(overrides)
     storage = _storage(params, args.storage)
     c = args.study_command
     if c == "list":
@@ -293,6 +298,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         return 0
     defn = get_study(args.name)
     if c in ("launch", "worker"):
+        trial_params(defn, params, {})  # a bad --set key fails here, before any trial
         _threads(params)
         if c == "launch" and args.workers > 1:
             if storage.startswith("sqlite"):

@@ -102,9 +102,25 @@ def scalarise(result) -> float:
     return mmd + (1.0 - acc)
 
 
+def worker_id() -> str:
+    """``host:pid`` of this worker process (recorded on each trial it runs)."""
+    import os
+    import socket
+
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
 def trial_params(defn: StudyDefinition, base: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
+    """The trial's params: the study's budget, then the user's ``--set`` overrides, then the suggested values."""
+    from mmfp.config import apply_override
+
     params = copy.deepcopy(base)
-    for k, v in {**defn.budget, **values}.items():
+    for k, v in defn.budget.items():
+        set_nested(params, k, v)
+    for item in base.get("_overrides", []):
+        apply_override(params, item)
+    params.pop("_overrides", None)
+    for k, v in values.items():
         set_nested(params, k, v)
     return params
 
@@ -120,6 +136,7 @@ def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id:
     from mmfp.runner import _mlflow_logger, fit_manifold, fit_method
     from mmfp.text import TextEncoder
 
+    trial.set_user_attr("worker", worker_id())
     values = defn.suggest(trial)
     params = trial_params(defn, base, values)
     data = tasks.load(defn.task, params)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from mmfp.study import StudyDefinition, register_study
 
+# Low-fidelity trials (multi-fidelity tuning): about a third of the pipeline's manifold and flow steps, so
+# that 30 trials fit in under an hour per task on two cores (toy2d ~1 min, pouring/waving ~1.5 min a trial).
+# The ranking favours settings that converge fast; the best ones are re-run at full budget by the pipeline.
 TRIAL_BUDGET = {
-    "toy2d": {"manifold.toy2d.steps": 1500, "methods.mmfp.toy2d.steps": 4000},
-    "pouring": {"manifold.pouring.steps": 1500, "methods.mmfp.pouring.steps": 4000},
-    "waving": {"manifold.waving.steps": 1500, "methods.mmfp.waving.steps": 4000},
+    "toy2d": {"manifold.toy2d.steps": 1200, "methods.mmfp.toy2d.steps": 3000},
+    "pouring": {"manifold.pouring.steps": 1000, "methods.mmfp.pouring.steps": 2500},
+    "waving": {"manifold.waving.steps": 1000, "methods.mmfp.waving.steps": 4000},
 }
 
 
