@@ -1,6 +1,7 @@
 """Benchmark: in-process time to draw 100 trajectories for one new text, on one thread.
 
-Prints text encoding, latent ODE and decoding times separately (median over repeats), for a trained
+Prints text encoding, latent ODE and decoding times separately (median over repeats), for MMFP.sample's
+steps (the reference path, used by evaluation) and for mmfp.fast_sampling (used by `mmfp sample`), for a trained
 MMFP checkpoint or the newest finished MLflow run of (task, method).
 
     python benchmarks/sample_speed.py --task pouring [--method mmfp] [--checkpoint FILE] [-n 100]
@@ -41,10 +42,13 @@ def main() -> None:
     encoder.cache_dir = None  # a new text: nothing cached on disk
     model.sample(["warm up the encoder and the networks"], args.n)  # load weights, allocate
 
-    enc_ms, ode_ms, dec_ms, total_ms = [], [], [], []
-    for k in range(args.repeats):
-        text = f"please do the task number {k} the way you like"  # distinct new texts
-        g = torch.Generator().manual_seed(k)
+    from mmfp.fast_sampling import FastSampler
+
+    fast = FastSampler(model)
+    fast.sample(["warm up the fast path"], args.n)
+
+    def reference(text: str, g: torch.Generator) -> tuple[float, float, float]:
+        """MMFP.sample's own steps (what evaluation uses)."""
         t0 = time.perf_counter()
         with torch.no_grad():
             c = encoder.encode([text])
@@ -53,19 +57,35 @@ def main() -> None:
             z0 = torch.randn(args.n, model.z_mean.shape[0], generator=g)
             z = model.flow.sample(tau.expand(args.n, -1), z0) * model.z_std + model.z_mean
             t2 = time.perf_counter()
-            x = model.manifold.decode(z)
+            model.manifold.decode(z)
             t3 = time.perf_counter()
-        enc_ms.append(1000 * (t1 - t0))
-        ode_ms.append(1000 * (t2 - t1))
-        dec_ms.append(1000 * (t3 - t2))
-        total_ms.append(1000 * (t3 - t0))
+        return t1 - t0, t2 - t1, t3 - t2
+
+    def fast_path(text: str, g: torch.Generator) -> tuple[float, float, float]:
+        """mmfp.fast_sampling.FastSampler (what `mmfp sample` uses)."""
+        t0 = time.perf_counter()
+        c = fast.text_vector(text)
+        t1 = time.perf_counter()
+        with torch.inference_mode():
+            tau = model.flow.h(c[None])[0]
+        z = fast.latent(tau, torch.randn(args.n, fast.m, generator=g))
+        t2 = time.perf_counter()
+        fast.decode(z)
+        t3 = time.perf_counter()
+        return t1 - t0, t2 - t1, t3 - t2
+
     med = statistics.median
     print(f"task={args.task} method={args.method} run={run_id or args.checkpoint} n={args.n} threads={args.threads}")
-    print(f"output shape {tuple(x.shape)}; solver={model.config.solver} steps={model.config.ode_steps}")
-    print(f"text encode  {med(enc_ms):7.2f} ms")
-    print(f"latent ODE   {med(ode_ms):7.2f} ms")
-    print(f"decode       {med(dec_ms):7.2f} ms")
-    print(f"total        {med(total_ms):7.2f} ms  (median of {args.repeats}; target <= 25 ms)")
+    print(f"solver={model.config.solver} steps={model.config.ode_steps}; median of {args.repeats} new texts; target <= 25 ms")
+    print(f"{'path':10s} {'text encode':>12s} {'latent ODE':>11s} {'decode':>8s} {'total':>8s}  [ms]")
+    for name, fn in (("reference", reference), ("fast", fast_path)):
+        rows = []
+        for k in range(args.repeats):
+            text = f"please do the task number {k} the way you like ({name})"  # distinct new texts
+            rows.append(fn(text, torch.Generator().manual_seed(k)))
+        enc, ode, dec = (1000 * med(col) for col in zip(*rows))
+        total = 1000 * med([sum(r) for r in rows])
+        print(f"{name:10s} {enc:12.2f} {ode:11.2f} {dec:8.2f} {total:8.2f}")
 
 
 if __name__ == "__main__":

@@ -465,7 +465,11 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     _threads(params)
     model, run_id = load_model(params, tasks.check_task_name(args.task), args.method, args.run,
                                Path(args.checkpoint) if args.checkpoint else None)
-    x = model.sample([args.text], args.n, torch.Generator().manual_seed(args.seed))[0]
+    from mmfp.fast_sampling import FastSampler
+    from mmfp.primitive import MMFP
+
+    sampler = FastSampler(model) if isinstance(model, MMFP) else model  # same samples, fewer ops (see the module)
+    x = sampler.sample([args.text], args.n, torch.Generator().manual_seed(args.seed))[0]
     if out is not None:
         tmp = out.with_suffix(".tmp.npz")
         np.savez(tmp, trajectories=x.numpy(), text=np.array(args.text), task=np.array(args.task),

@@ -1,0 +1,58 @@
+"""The fast inference path gives the same samples as MMFP.sample (same generator seed), for every solver."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from mmfp import tasks
+from mmfp.config import load_params
+from mmfp.fast_sampling import FastSampler, so3_exp_elementwise
+from mmfp.geometry import so3_exp
+from mmfp.runner import fit_manifold, fit_method
+from mmfp.text import TextEncoder
+
+from conftest import tiny_params_file
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return load_params(tiny_params_file(tmp_path_factory.mktemp("tiny")))
+
+
+@pytest.fixture(scope="module")
+def encoder(tiny):
+    return TextEncoder.from_params(tiny)
+
+
+def test_elementwise_rodrigues_matches_matrix_form():
+    w = torch.randn(500, 3) * torch.logspace(-6, 0.5, 500)[:, None]
+    assert torch.allclose(so3_exp_elementwise(w), so3_exp(w), atol=1e-6)
+    R = so3_exp_elementwise(torch.randn(100, 3))
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3).expand(100, 3, 3), atol=1e-5)
+
+
+@pytest.mark.parametrize("task", ["toy2d", "pouring"])
+@pytest.mark.parametrize("solver", ["midpoint", "euler", "rk4"])
+def test_fast_path_equals_model_sample(tiny, encoder, task, solver):
+    data = tasks.load(task, tiny)
+    manifold = fit_manifold(tiny, data, seed=0, progress=False)
+    model = fit_method(tiny, "mmfp", data, encoder, seed=0, manifold=manifold, progress=False)
+    model.flow.cfg.solver = solver
+    texts = [data.texts[0].text, "a sentence the model never saw"]
+    reference = model.sample(texts, 7, generator=torch.Generator().manual_seed(3))
+    fast = FastSampler(model).sample(texts, 7, generator=torch.Generator().manual_seed(3))
+    assert fast.shape == reference.shape
+    assert torch.allclose(fast, reference, atol=2e-5), (fast - reference).abs().max()
+
+
+def test_fast_text_vector_equals_encoder(tiny, encoder):
+    data = tasks.load("toy2d", tiny)
+    model = fit_method(tiny, "mmfp", data, encoder, seed=0, manifold=fit_manifold(tiny, data, seed=0, progress=False),
+                       progress=False)
+    text = "head for the goal, then stop there quietly"
+    encoder._memory.pop(text, None)
+    fast = FastSampler(model).text_vector(text)  # not in the encoder's memory: one forward pass
+    assert torch.allclose(fast, encoder.encode([text])[0], atol=1e-5)
+    with pytest.raises(Exception, match="empty"):
+        FastSampler(model).text_vector("   ")
