@@ -151,6 +151,7 @@ methods:
       beta_start: 1.0e-3
       beta_end: 0.2
       variance: posterior
+      prediction: x0          # x0 (not Ho et al.'s eps): eps left pouring samples at chance accuracy (50/20/10 %, seed 0)
       clip_x0: 5.0            # clamp x0_hat while sampling (Ho et al.'s sampler clips to the data range): ~1.1 max |x0| of the demos
       batch_size: 128
       standardize: true
@@ -172,6 +173,8 @@ methods:
       ode_steps: 20
       rtol: 1.0e-5
       atol: 1.0e-5
+      prediction: data        # predict x_1 (not the velocity): toy2d seed 0 path valid 0 % -> 99.4 %, jerk 0.43 -> 3e-4
+      min_remaining: 1.0e-3
       standardize: true
       steps: 6000
       steps_per_epoch: 100

@@ -9,7 +9,8 @@ per-step coordinate optionally standardised to unit RMS (``standardize``, see
 
 Forward process q(x_t | x_0) = N(sqrt(abar_t) x_0, (1 - abar_t) I), t = 0..K-1 (0-indexed: abar_t =
 prod_{k <= t} (1 - beta_k)). A text-conditioned fully connected ELU net eps(x_t, t, c) is trained with
-the simple epsilon loss |eps - eps_hat|^2 (mean over coordinates). Sampling is ancestral:
+the simple epsilon loss |eps - eps_hat|^2 (mean over coordinates), or, with ``prediction: x0``, predicts
+x0 itself with |x0_hat - x0|^2. Sampling is ancestral:
 x_{t-1} = mu~_t(x_t, x0_hat) + sigma_t z, with the posterior mean
 mu~_t = sqrt(abar_{t-1}) beta_t / (1 - abar_t) x0_hat + sqrt(alpha_t) (1 - abar_{t-1}) / (1 - abar_t) x_t
 and sigma_t^2 the posterior variance beta~_t (or beta_t). As in Ho et al.'s sampler, x0_hat may be clamped
@@ -102,9 +103,14 @@ class DDPMConfig(MethodConfig):
     clip_x0: float = 0.0  # > 0: clamp x0_hat to [-clip_x0, clip_x0] while sampling (normalised units)
     batch_size: int = 128
     standardize: bool = True  # per-coordinate unit RMS on top of TrajectoryCoordinates (see FlatCoordinates)
+    # what the net predicts: "eps" (Ho et al.'s simple loss) or "x0" (the clean trajectory, loss |x0_hat - x0|^2;
+    # the same forward process and sampler): with 10-30 demos in D = 400-5000, x0 leaves less noise behind
+    prediction: str = "eps"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.prediction not in ("eps", "x0"):
+            raise MMFPError(f"ddpm: prediction must be 'eps' or 'x0', got {self.prediction!r}")
         check_net_sizes("ddpm", self.hidden, self.text_hidden, self.text_embed_dim, self.time_freqs, self.batch_size)
         if self.schedule not in SCHEDULES:
             raise MMFPError(f"ddpm: schedule {self.schedule!r} unknown; choose one of {SCHEDULES}")
@@ -157,8 +163,9 @@ class DDPM(MotionMethod):
         t = torch.randint(0, cfg.diffusion_steps, (cfg.batch_size,), generator=gen)
         eps = torch.randn(x0.shape, generator=gen)
         xt = q_sample(x0, t, eps, self.abar)
-        loss = ((self.eps_net(xt, c, self._time(t)) - eps) ** 2).mean()
-        return loss, {"eps_mse": loss.detach()}
+        target = x0 if cfg.prediction == "x0" else eps
+        loss = ((self.eps_net(xt, c, self._time(t)) - target) ** 2).mean()
+        return loss, {f"{cfg.prediction}_mse": loss.detach()}
 
     @torch.no_grad()
     def sample_flat(self, c: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -169,8 +176,8 @@ class DDPM(MotionMethod):
         x = torch.randn(B, self.coords.dim, generator=generator)
         for k in reversed(range(cfg.diffusion_steps)):
             t = torch.full((B,), k, dtype=torch.long)
-            eps = self.eps_net(x, c, self._time(t))
-            x0 = predict_x0(x, t, eps, terms["abar"])
+            out = self.eps_net(x, c, self._time(t))
+            x0 = out if cfg.prediction == "x0" else predict_x0(x, t, out, terms["abar"])
             if cfg.clip_x0 > 0:
                 x0 = x0.clamp(-cfg.clip_x0, cfg.clip_x0)
             mean = posterior_mean(x0, x, t, terms)

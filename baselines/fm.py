@@ -39,9 +39,16 @@ class FMConfig(MethodConfig):
     ode_steps: int = 20
     rtol: float = 1e-5
     atol: float = 1e-5
+    # what the net predicts: "velocity" (Lipman et al.'s u = x_1 - x_0) or "data" (x_1 itself, the same path;
+    # the velocity is then (x1_hat - x_s) / (1 - s)): with 10-30 demos in D = 400-5000 the data
+    # parameterisation leaves far less residual noise in the samples (see the note of the baselines issue)
+    prediction: str = "velocity"
+    min_remaining: float = 1e-3  # clamp on 1 - s when turning a data prediction into a velocity
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.prediction not in ("velocity", "data"):
+            raise MMFPError(f"fm: prediction must be 'velocity' or 'data', got {self.prediction!r}")
         check_net_sizes("fm", self.velocity_hidden, self.text_hidden, self.text_embed_dim, self.time_freqs,
                         self.batch_size)
         if self.solver not in SOLVERS:
@@ -81,15 +88,25 @@ class FlowMatching(MotionMethod):
         x0 = torch.randn(x1.shape, generator=gen)
         s = torch.rand(cfg.batch_size, generator=gen)
         xs, target = straight_path(x0, x1, s)
-        loss = ((self.velocity(xs, c, s) - target) ** 2).mean()
+        if cfg.prediction == "data":
+            loss = ((self.velocity(xs, c, s) - x1) ** 2).mean()
+        else:
+            loss = ((self.velocity(xs, c, s) - target) ** 2).mean()
         return loss, {"flow_matching": loss.detach()}
+
+    def _velocity(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """dx/ds at (x, s): the net's output, or (x1_hat - x) / (1 - s) for the data parameterisation."""
+        out = self.velocity(x, c, s)
+        if self.config.prediction == "velocity":
+            return out
+        return (out - x) / (1.0 - s).clamp_min(self.config.min_remaining)
 
     @torch.no_grad()
     def sample_flat(self, c: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """c (B, c_dim) -> x_1 (B, D) normalised flat samples."""
         cfg: FMConfig = self.config
         x0 = torch.randn(c.shape[0], self.coords.dim, generator=generator)
-        return integrate(lambda x, s: self.velocity(x, c, s), x0, method=cfg.solver, steps=cfg.ode_steps,
+        return integrate(lambda x, s: self._velocity(x, c, s), x0, method=cfg.solver, steps=cfg.ode_steps,
                          rtol=cfg.rtol, atol=cfg.atol)
 
     @torch.no_grad()

@@ -45,7 +45,7 @@ PAPER: dict[str, dict[str, dict[str, dict[str, float]]]] = {
 
 # rows of each table, in the paper's order
 TABLE_ROWS = {
-    "toy2d": ["mmp_diffusion_ve", "mmp_diffusion_vp1", "mmp_diffusion_vp2", "mmfp"],
+    "toy2d": ["ddpm", "fm", "tcvae", "mmp", "mmp_diffusion_ve", "mmp_diffusion_vp1", "mmp_diffusion_vp2", "mmfp"],  # paper: the last four
     "pouring": ["ddpm", "rfm", "tcvae", "mmp", "mmfp_noreg", "mmfp"],
     "waving": ["ddpm", "fm", "tcvae", "mmp", "mmfp_noreg", "mmfp"],
 }

@@ -172,7 +172,7 @@ def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id:
 def storage_for(url: str):
     """An Optuna storage; RDB URLs get heartbeats so that a killed worker's trial is retried."""
     import optuna
-    from optuna.storages import RetryFailedTrialCallback
+    from optuna.storages import RetryHeartbeatStaleTrialCallback
 
     if url.startswith("journal:"):
         from optuna.storages.journal import JournalFileBackend
@@ -182,8 +182,12 @@ def storage_for(url: str):
         from pathlib import Path
 
         Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
-    return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=90,
-                                      failed_trial_callback=RetryFailedTrialCallback(max_retry=1))
+    import warnings
+
+    with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 5 (stable since 2.8 in practice)
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=90,
+                                          heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1))
 
 
 def open_study(defn: StudyDefinition, storage_url: str):
