@@ -116,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("study", help="Optuna studies: launch, list, best, plot")
     ssub = st.add_subparsers(dest="study_command", parser_class=_Parser, required=True)
     for name in ("launch", "worker"):
-        sp = ssub.add_parser(name, help="run trials (launch: with --workers processes)" if name == "launch" else argparse.SUPPRESS)
+        sp = ssub.add_parser(name, help="run trials, with --workers processes on this machine" if name == "launch" else
+                             "run trials in this one process: start one per machine on a shared --storage URL")
         sp.add_argument("name")
         sp.add_argument("--n-trials", type=int, default=None, help="total finished trials to reach (default: the study's)")
         sp.add_argument("--timeout", type=float, default=None, help="seconds")
