@@ -190,6 +190,8 @@ methods:
       time_freqs: 4
       batch_size: 128
       base_std: 1.0
+      prediction: data        # predict the end poses x_1 (not the tangent), as for FM and DDPM
+      min_remaining: 1.0e-3
       standardize: true
       solver: midpoint
       ode_steps: 20

@@ -12,8 +12,9 @@ Path (per pose, the geodesic of the product metric): R_s = R_0 exp(s log(R_0^T R
 p_s = (1 - s) p_0 + s p_1, with constant body-frame angular velocity omega = log(R_0^T R_1) and linear
 velocity v = p_1 - p_0 (:func:`se3_geodesic`). A text-conditioned fully connected ELU net reads the
 local coordinates to_flat(x_s) (normalised, D = 6T), s and c, and predicts the tangent [omega, v] per
-step in the same normalised units (each coordinate divided by its sigma); the loss is the mean squared
-error there (with ``standardize: false`` that is the protocol metric 20 |d omega|^2 + |d v|^2 / scale^2).
+step in the same normalised units (each coordinate divided by its sigma), or, with ``prediction: data``,
+the end poses x_1 in normalised local coordinates (velocity log_{x_s}(x1_hat) / (1 - s)); the loss is the
+mean squared error there (with ``standardize: false`` that is the protocol metric 20 |d omega|^2 + |d v|^2 / scale^2).
 Sampling integrates on the group: R <- R exp(h omega_hat), p <- p + h v_hat (``euler``), or the same
 step taken with the velocity at the midpoint pose (``midpoint``).
 """
@@ -74,9 +75,16 @@ class RFMConfig(MethodConfig):
     base_std: float = 1.0  # std of the base distribution in normalised local coordinates
     solver: str = "midpoint"
     ode_steps: int = 20
+    # what the net predicts: "velocity" (the tangent [omega, v] of the geodesic) or "data" (the end poses
+    # x_1, as normalised local coordinates; the velocity is then log_{x_s}(x1_hat) / (1 - s), the conditional
+    # RFM field): as for FM and DDPM, the data parameterisation leaves far less noise in the samples
+    prediction: str = "velocity"
+    min_remaining: float = 1e-3  # clamp on 1 - s when turning a data prediction into a velocity
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.prediction not in ("velocity", "data"):
+            raise MMFPError(f"rfm: prediction must be 'velocity' or 'data', got {self.prediction!r}")
         check_net_sizes("rfm", self.velocity_hidden, self.text_hidden, self.text_embed_dim, self.time_freqs,
                         self.batch_size)
         if self.solver not in RFM_SOLVERS:
@@ -117,6 +125,11 @@ class RiemannianFlowMatching(MotionMethod):
     def predict_velocity(self, R: torch.Tensor, p: torch.Tensor, c: torch.Tensor, s) -> tuple[torch.Tensor, torch.Tensor]:
         """(omega_hat, v_hat) (B, T, 3) each, in data units, at poses (R (B, T, 3, 3), p (B, T, 3))."""
         u = self.velocity(self.coords.to_flat(poses(R, p)), c, s)
+        if self.config.prediction == "data":
+            x1 = self.coords.from_flat(u)
+            remaining = (1.0 - torch.as_tensor(s, dtype=p.dtype)).clamp_min(self.config.min_remaining)
+            omega = so3_log(R.transpose(-1, -2) @ x1[..., :3, :3]) / remaining
+            return omega, (x1[..., :3, 3] - p) / remaining
         u = u.reshape(R.shape[0], self.spec.T, 6) / self._metric()
         return u[..., :3], u[..., 3:]
 
@@ -131,7 +144,10 @@ class RiemannianFlowMatching(MotionMethod):
             R_s, p_s, omega, v = se3_geodesic(x0[..., :3, :3], x0[..., :3, 3], x1[..., :3, :3], x1[..., :3, 3],
                                               s[:, None])
             inp = self.coords.to_flat(poses(R_s, p_s))
-            target = (torch.cat([omega, v], -1) * self._metric()).reshape(cfg.batch_size, -1)
+            if cfg.prediction == "data":
+                target = self.coords.to_flat(x1)
+            else:
+                target = (torch.cat([omega, v], -1) * self._metric()).reshape(cfg.batch_size, -1)
         loss = ((self.velocity(inp, c, s) - target) ** 2).mean()
         return loss, {"flow_matching": loss.detach()}
 

@@ -245,3 +245,61 @@ def test_rfm_oracle_sampling_reaches_the_target_and_loss_target(solver):
     batch = {"x": x, "pairs": torch.tensor([[1, 0]]), "text_vecs": torch.zeros(1, 8), "generator": torch.Generator()}
     loss, _ = model.compute_loss(batch)
     assert loss.item() < 1e-6
+
+
+# ---- data (x_1 / x_0) parameterisations ------------------------------------------------------
+class ConstantPrediction(nn.Module):
+    """A "net" that always predicts one fixed flat vector (a perfect data predictor for one target)."""
+
+    def __init__(self, flat: torch.Tensor) -> None:
+        super().__init__()
+        self.flat = flat
+
+    def forward(self, x, c, s):
+        return self.flat.expand(x.shape[0], -1)
+
+
+@pytest.mark.parametrize("solver", ["euler", "midpoint"])
+def test_fm_data_prediction_lands_on_the_prediction_and_loss_is_zero(solver):
+    spec = TaskSpec("toy2d", "R2", 5, (2,), 8)
+    model = FlowMatching(FMConfig(velocity_hidden=(8,), text_hidden=(8,), batch_size=4, prediction="data",
+                                  solver=solver, ode_steps=6), spec)
+    x = torch.randn(3, 5, 2, generator=torch.Generator().manual_seed(0))
+    model.setup_data({"x": x})
+    model.velocity = ConstantPrediction(model.coords.to_flat(x[2:3]))
+    model.attach_text_encoder(FakeEncoder(8))
+    out = model.sample(["a"], 4, torch.Generator().manual_seed(1))
+    assert torch.allclose(out, x[2].expand_as(out), atol=1e-4)  # straight path to x1_hat: exact at s = 1
+    batch = {"x": x, "pairs": torch.tensor([[2, 0]]), "text_vecs": torch.zeros(1, 8), "generator": torch.Generator()}
+    assert model.compute_loss(batch)[0].item() < 1e-10
+
+
+def test_ddpm_x0_prediction_returns_the_point_mass():
+    spec = TaskSpec("toy2d", "R2", 6, (2,), 8)
+    model = DDPM(DDPMConfig(hidden=(8,), text_hidden=(8,), diffusion_steps=30, batch_size=4, prediction="x0"), spec)
+    x = torch.randn(3, 6, 2, generator=torch.Generator().manual_seed(0))
+    model.setup_data({"x": x})
+    model.eps_net = ConstantPrediction(model.coords.to_flat(x[:1]))
+    model.attach_text_encoder(FakeEncoder(8))
+    out = model.sample(["a", "b"], 5, torch.Generator().manual_seed(1))
+    assert torch.allclose(out, x[0].expand_as(out), atol=1e-4)
+    batch = {"x": x, "pairs": torch.tensor([[0, 0]]), "text_vecs": torch.zeros(1, 8), "generator": torch.Generator()}
+    assert model.compute_loss(batch)[0].item() < 1e-10
+
+
+@pytest.mark.parametrize("solver", ["euler", "midpoint"])
+def test_rfm_data_prediction_follows_the_geodesic_to_the_prediction(solver):
+    rng = np.random.default_rng(3)
+    T = 4
+    spec = TaskSpec("pouring", "SE3", T, (4, 4), 8)
+    model = RiemannianFlowMatching(RFMConfig(velocity_hidden=(8,), text_hidden=(8,), batch_size=5, solver=solver,
+                                             ode_steps=7, base_std=0.5, prediction="data"), spec)
+    x = poses(random_rotations(3 * T, rng, 0.3).reshape(3, T, 3, 3).float(),
+              torch.tensor(rng.normal(size=(3, T, 3)), dtype=torch.float32))
+    model.setup_data({"x": x})
+    model.velocity = ConstantPrediction(model.coords.to_flat(x[1:2]))
+    model.attach_text_encoder(FakeEncoder(8))
+    out = model.sample(["a"], 3, torch.Generator().manual_seed(0))
+    assert torch.allclose(out, x[1].expand_as(out), atol=1e-4)
+    batch = {"x": x, "pairs": torch.tensor([[1, 0]]), "text_vecs": torch.zeros(1, 8), "generator": torch.Generator()}
+    assert model.compute_loss(batch)[0].item() < 1e-10
