@@ -18,6 +18,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from mmfp.flow import integrate
 from mmfp.text import check_text
 
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
@@ -100,49 +101,27 @@ class FastSampler:
         return vec.clone()
 
     # ---- latent ODE --------------------------------------------------------------------------
-    def _stage_times(self) -> list[float]:
-        h = 1.0 / self.steps
-        offsets = {"euler": (0.0,), "midpoint": (0.0, 0.5), "rk4": (0.0, 0.5, 1.0)}[self.solver]
-        return sorted({round(k * h + o * h, 12) for k in range(self.steps) for o in offsets})
-
-    def _biases(self, tau: torch.Tensor) -> dict[float, torch.Tensor]:
-        """First-layer bias per stage time: b + W_tau tau + W_time [s, sin(f s), cos(f s)], each (H,)."""
+    def _biases(self, tau: torch.Tensor) -> torch.Tensor:
+        """First-layer bias b + W_tau tau + W_time [s, sin(f s), cos(f s)] on the half-step grid
+        s_j = j h / 2, j = 0..2 steps (every stage time of euler, midpoint and rk4): (2 steps + 1, H)."""
         first = self._v_layers[0]
-        base = first.bias + self._w_tau @ tau
-        times = self._stage_times()
-        s = torch.tensor(times, dtype=tau.dtype).reshape(-1, 1)
+        s = torch.linspace(0.0, 1.0, 2 * self.steps + 1, dtype=tau.dtype).reshape(-1, 1)
         ang = s * self._freqs
         feats = torch.cat([s, torch.sin(ang), torch.cos(ang)], dim=-1)  # (S, 1 + 2F)
-        per_time = base + feats @ self._w_time.t()  # (S, H)
-        return {t: per_time[i] for i, t in enumerate(times)}
+        return first.bias + self._w_tau @ tau + feats @ self._w_time.t()
 
     def latent(self, tau: torch.Tensor, z0: torch.Tensor) -> torch.Tensor:
         """tau (p,), noise z0 (n, m) ~ N(0, I) -> un-normalised latent samples (n, m), integrated as the model does."""
         with torch.inference_mode():
-            z = z0
             if self.solver not in FIXED_STEP_SOLVERS:  # adaptive: the model's own integrator
-                z = self.model.flow.sample(tau.expand(z.shape[0], -1), z)
-                return z * self.model.z_std + self.model.z_mean
-            bias = self._biases(tau)
-            tail = self._v_layers[1:]
-            w_z = self._w_z
+                z = self.model.flow.sample(tau.expand(z0.shape[0], -1), z0)
+            else:
+                bias, tail, w_z, grid = self._biases(tau), self._v_layers[1:], self._w_z, 2 * self.steps
 
-            def v(x: torch.Tensor, s: float) -> torch.Tensor:
-                return _mlp_tail(torch.addmm(bias[round(s, 12)], x, w_z), tail)
+                def v(x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+                    return _mlp_tail(torch.addmm(bias[round(float(s) * grid)], x, w_z), tail)
 
-            h = 1.0 / self.steps
-            for k in range(self.steps):
-                s = k * h
-                if self.solver == "euler":
-                    z = z + h * v(z, s)
-                elif self.solver == "midpoint":
-                    z = z + h * v(z + 0.5 * h * v(z, s), s + 0.5 * h)
-                else:
-                    k1 = v(z, s)
-                    k2 = v(z + 0.5 * h * k1, s + 0.5 * h)
-                    k3 = v(z + 0.5 * h * k2, s + 0.5 * h)
-                    k4 = v(z + h * k3, s + h)
-                    z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                z = integrate(v, z0, method=self.solver, steps=self.steps)
             return z * self.model.z_std + self.model.z_mean
 
     # ---- decoding ----------------------------------------------------------------------------
