@@ -69,3 +69,16 @@ def tiny_params(tmp_path, monkeypatch):
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
     path = tiny_params_file(tmp_path)
     return path
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """Params with tiny budgets, one per test module (see tiny_params_file)."""
+    return load_params(tiny_params_file(tmp_path_factory.mktemp("tiny")))
+
+
+@pytest.fixture(scope="module")
+def encoder(tiny):
+    from mmfp.text import TextEncoder
+
+    return TextEncoder.from_params(tiny)

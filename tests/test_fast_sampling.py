@@ -6,23 +6,10 @@ import pytest
 import torch
 
 from mmfp import tasks
-from mmfp.config import load_params
 from mmfp.fast_sampling import FastSampler, so3_exp_elementwise
 from mmfp.geometry import so3_exp
 from mmfp.runner import fit_manifold, fit_method
-from mmfp.text import TextEncoder
 
-from conftest import tiny_params_file
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return load_params(tiny_params_file(tmp_path_factory.mktemp("tiny")))
-
-
-@pytest.fixture(scope="module")
-def encoder(tiny):
-    return TextEncoder.from_params(tiny)
 
 
 def test_elementwise_rodrigues_matches_matrix_form():

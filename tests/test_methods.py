@@ -6,24 +6,11 @@ import pytest
 import torch
 
 from mmfp import tasks
-from mmfp.config import load_params
 from mmfp.interface import get_method, load_checkpoint, method_names
 from mmfp.runner import fit_manifold, fit_method, method_config
 from mmfp.text import TextEncoder
 
-from conftest import tiny_params_file
-
 CASES = [(m, t) for m in method_names() for t in get_method(m).tasks]
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return load_params(tiny_params_file(tmp_path_factory.mktemp("tiny")))
-
-
-@pytest.fixture(scope="module")
-def encoder(tiny):
-    return TextEncoder.from_params(tiny)
 
 
 def _build(tiny, encoder, method, task):
