@@ -268,6 +268,11 @@ methods:
     waving: {}
   # --- end manifold baselines ---
 
+# `mmfp sample` (mmfp/fast_sampling.py): Sentence-BERT's transformer in bfloat16 for new texts (cosine >= 0.9999
+# to float32, ~4 ms less per text on one thread); float32 gives MMFP.sample's numbers exactly. Evaluation: float32.
+sampling:
+  text_dtype: bfloat16
+
 evaluation:
   n_samples: 100
   seed: 12345

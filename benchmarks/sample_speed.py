@@ -13,6 +13,7 @@ import argparse
 import os
 import statistics
 import time
+from functools import partial
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
@@ -44,8 +45,9 @@ def main() -> None:
 
     from mmfp.fast_sampling import FastSampler
 
-    fast = FastSampler(model)
-    fast.sample(["warm up the fast path"], args.n)
+    fast_paths = {f"fast {dtype}": FastSampler(model, dtype) for dtype in ("float32", "bfloat16")}
+    for sampler in fast_paths.values():
+        sampler.sample(["warm up the fast path"], args.n)
 
     def reference(text: str, g: torch.Generator) -> tuple[float, float, float]:
         """MMFP.sample's own steps (what evaluation uses)."""
@@ -61,8 +63,8 @@ def main() -> None:
             t3 = time.perf_counter()
         return t1 - t0, t2 - t1, t3 - t2
 
-    def fast_path(text: str, g: torch.Generator) -> tuple[float, float, float]:
-        """mmfp.fast_sampling.FastSampler (what `mmfp sample` uses)."""
+    def fast_path(fast: FastSampler, text: str, g: torch.Generator) -> tuple[float, float, float]:
+        """mmfp.fast_sampling.FastSampler (what `mmfp sample` uses, text transformer in params' sampling.text_dtype)."""
         t0 = time.perf_counter()
         c = fast.text_vector(text)
         t1 = time.perf_counter()
@@ -77,15 +79,16 @@ def main() -> None:
     med = statistics.median
     print(f"task={args.task} method={args.method} run={run_id or args.checkpoint} n={args.n} threads={args.threads}")
     print(f"solver={model.config.solver} steps={model.config.ode_steps}; median of {args.repeats} new texts; target <= 25 ms")
-    print(f"{'path':10s} {'text encode':>12s} {'latent ODE':>11s} {'decode':>8s} {'total':>8s}  [ms]")
-    for name, fn in (("reference", reference), ("fast", fast_path)):
+    print(f"{'path':14s} {'text encode':>12s} {'latent ODE':>11s} {'decode':>8s} {'total':>8s}  [ms]")
+    paths = {"reference": reference} | {name: partial(fast_path, f) for name, f in fast_paths.items()}
+    for name, fn in paths.items():
         rows = []
         for k in range(args.repeats):
             text = f"please do the task number {k} the way you like ({name})"  # distinct new texts
             rows.append(fn(text, torch.Generator().manual_seed(k)))
         enc, ode, dec = (1000 * med(col) for col in zip(*rows))
         total = 1000 * med([sum(r) for r in rows])
-        print(f"{name:10s} {enc:12.2f} {ode:11.2f} {dec:8.2f} {total:8.2f}")
+        print(f"{name:14s} {enc:12.2f} {ode:11.2f} {dec:8.2f} {total:8.2f}")
 
 
 if __name__ == "__main__":

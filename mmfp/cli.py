@@ -469,7 +469,8 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     from mmfp.fast_sampling import FastSampler
     from mmfp.primitive import MMFP
 
-    sampler = FastSampler(model) if isinstance(model, MMFP) else model  # same samples, fewer ops (see the module)
+    text_dtype = str(params.get("sampling", {}).get("text_dtype", "float32"))
+    sampler = FastSampler(model, text_dtype) if isinstance(model, MMFP) else model  # fewer ops (see the module)
     x = sampler.sample([args.text], args.n, torch.Generator().manual_seed(args.seed))[0]
     if out is not None:
         tmp = out.with_suffix(".tmp.npz")

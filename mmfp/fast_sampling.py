@@ -8,10 +8,16 @@ part of the velocity net's first layer into one bias per ODE stage, precomputed 
 stage times are fixed), and (3) decodes SE(3) poses with a closed-form Rodrigues formula applied elementwise
 instead of stacked 3 x 3 matrix products. ``tests/test_fast_sampling.py`` checks it against ``MMFP.sample``
 (same generator seed, same numbers to float tolerance).
+
+Optionally (``sampling.text_dtype: bfloat16`` in params.yaml, the default for ``mmfp sample``) the transformer of
+Sentence-BERT runs in bfloat16 (pooling and everything after it stay float32). For one short sentence its cost is
+reading its weights, so halving their size cuts the text encoding from ~11 to ~7 ms on one thread, with cosine
+similarity >= 0.9999 to the float32 vector (tested). Evaluation and the tables always use float32.
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Sequence
 
 import torch
@@ -22,6 +28,20 @@ from mmfp.flow import integrate
 from mmfp.text import check_text
 
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
+TEXT_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def _float32_token_embeddings(module: nn.Module, inputs, features: dict) -> dict:
+    """Forward hook on a low-precision transformer module: pooling sees float32 token embeddings."""
+    return {**features, "token_embeddings": features["token_embeddings"].float()}
+
+
+def reduced_precision_copy(st: nn.Module, dtype: torch.dtype) -> nn.Module:
+    """A copy of a SentenceTransformer whose first (transformer) module computes in ``dtype``."""
+    st = copy.deepcopy(st)
+    st[0].to(dtype)
+    st[0].register_forward_hook(_float32_token_embeddings)
+    return st
 
 
 def _linear_layers(net: nn.Sequential) -> list[nn.Linear]:
@@ -39,22 +59,26 @@ def _mlp_tail(x: torch.Tensor, layers: list[nn.Linear]) -> torch.Tensor:
     return x
 
 
-def so3_exp_elementwise(w: torch.Tensor) -> torch.Tensor:
-    """Rodrigues (..., 3) -> (..., 3, 3) as R = (1 - b theta^2) I + a [w]x + b w w^T, elementwise."""
-    theta2 = (w * w).sum(-1)
-    theta = torch.sqrt(theta2 + 1e-20)
+def _so3_exp_planes(wx: torch.Tensor, wy: torch.Tensor, wz: torch.Tensor) -> torch.Tensor:
+    """Rodrigues on contiguous component planes (S,) x 3 -> (3, 3, S): R = c I + a [w]x + b w w^T,
+    a = sin(theta) / theta, b = (1 - cos(theta)) / theta^2, c = 1 - b theta^2 (series near 0)."""
+    theta2 = wx * wx + wy * wy + wz * wz
+    theta = theta2.sqrt()
     small = theta2 < 1e-8
     a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta2 + 1e-20))
-    wx, wy, wz = w.unbind(-1)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2)
     c = 1 - b * theta2
-    bxy, bxz, byz = b * wx * wy, b * wx * wz, b * wy * wz
-    rows = (
-        (c + b * wx * wx, bxy - a * wz, bxz + a * wy),
-        (bxy + a * wz, c + b * wy * wy, byz - a * wx),
-        (bxz - a * wy, byz + a * wx, c + b * wz * wz),
-    )
-    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+    bx, by, bz = b * wx, b * wy, b * wz
+    ax, ay, az = a * wx, a * wy, a * wz
+    bxy, bxz, byz = bx * wy, bx * wz, by * wz
+    rows = [c + bx * wx, bxy - az, bxz + ay, bxy + az, c + by * wy, byz - ax, bxz - ay, byz + ax, c + bz * wz]
+    return torch.stack(rows).view(3, 3, *wx.shape)
+
+
+def so3_exp_elementwise(w: torch.Tensor) -> torch.Tensor:
+    """Rodrigues (..., 3) -> (..., 3, 3), elementwise on contiguous planes (3x faster than strided components)."""
+    planes = _so3_exp_planes(*w.movedim(-1, 0).contiguous())
+    return planes.movedim(0, -1).movedim(0, -1)
 
 
 class FastSampler:
@@ -63,7 +87,12 @@ class FastSampler:
     ``benchmarks/sample_speed.py`` times its three parts: :meth:`text_vector`, :meth:`latent`, :meth:`decode`.
     """
 
-    def __init__(self, model) -> None:
+    def __init__(self, model, text_dtype: str = "float32") -> None:
+        if text_dtype not in TEXT_DTYPES:
+            from mmfp.errors import MMFPError
+
+            raise MMFPError(f"sampling.text_dtype {text_dtype!r} unknown; choose one of {', '.join(TEXT_DTYPES)}")
+        self.text_dtype = TEXT_DTYPES[text_dtype]
         cfg = model.flow.cfg
         self.model = model
         self.solver = cfg.solver
@@ -93,7 +122,7 @@ class FastSampler:
         if cached is not None:
             return torch.from_numpy(cached)
         if self._st is None:
-            self._st = encoder.model
+            self._st = encoder.model if self.text_dtype == torch.float32 else reduced_precision_copy(encoder.model, self.text_dtype)
         st = self._st
         with torch.inference_mode():
             features = st.preprocess([text]) if hasattr(st, "preprocess") else st.tokenize([text])
@@ -134,12 +163,11 @@ class FastSampler:
             if coords.space != "SE3":
                 return flat.reshape(z.shape[0], coords.T, coords.step_dim) * coords.scale + coords.mean
             local = flat.reshape(z.shape[0], coords.T, 6) * self._inv_w
-            R = torch.einsum("tij,ntjk->ntik", coords.ref_rot, so3_exp_elementwise(local[..., :3]))  # 4x matmul's speed here
-            out = torch.zeros(z.shape[0], coords.T, 4, 4, dtype=z.dtype)
-            out[..., :3, :3] = R
-            out[..., :3, 3] = local[..., 3:] + coords.ref_pos
-            out[..., 3, 3] = 1.0
-            return out
+            E = _so3_exp_planes(*local[..., :3].movedim(-1, 0).contiguous())  # (3, 3, N, T)
+            R = torch.einsum("tij,jknt->ntik", coords.ref_rot, E)  # R_ref(t) exp(w): 4x stacked matmuls' speed
+            top = torch.cat([R, (local[..., 3:] + coords.ref_pos)[..., None]], dim=-1)  # (N, T, 3, 4)
+            bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=z.dtype).expand(*top.shape[:2], 1, 4)
+            return torch.cat([top, bottom], dim=-2)
 
     # ---- all of it ---------------------------------------------------------------------------
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:

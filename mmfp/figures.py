@@ -16,6 +16,9 @@ import torch  # noqa: E402
 from mmfp.plots import COLORS, _save, draw_pouring, draw_toy2d  # noqa: E402
 from mmfp.tasks.base import TaskData  # noqa: E402
 
+# one colour per method or flow time: tab10 without its grey (index 7), since obstacles are grey and demos black
+METHOD_COLORS = tuple(c for i, c in enumerate(COLORS) if i != 7)
+
 
 def _primary_attribute(data: TaskData) -> str:
     return "passage" if data.name == "toy2d" else "direction"
@@ -135,7 +138,7 @@ def plot_flow_evolution(model, data: TaskData, text: str, out: str | Path, n: in
         z = path[int(round(s * steps)), 0]
         x = model.decode(z).detach().numpy()
         ax = _new_axis(fig, 1, len(snapshots), k + 1, data)
-        draw_trajectories(ax, data, x, COLORS[k % 10], alpha=0.5)
+        draw_trajectories(ax, data, x, METHOD_COLORS[k % len(METHOD_COLORS)], alpha=0.5)
         ax.set_title(f"s = {s:.2f}")
     fig.suptitle(_wrap(f"flow evolution for: {text}", 120))
     return _save(fig, out)
@@ -183,18 +186,20 @@ def plot_comparison(data: TaskData, models: dict[str, Any], out: str | Path, n: 
 
     texts = comparison_texts(data)
     order = [m for m in TABLE_ROWS.get(data.name, []) if m in models] + sorted(set(models) - set(TABLE_ROWS.get(data.name, [])))
-    fig = plt.figure(figsize=(3.8 * len(texts), 3.4 * len(order)))
+    height = 3.4 * len(order) + 0.6
+    fig = plt.figure(figsize=(3.8 * len(texts), height))
+    fig.subplots_adjust(top=1 - 0.8 / height, bottom=0.3 / height, hspace=0.25)  # no empty band under the title
     for r, name in enumerate(order):
         x = models[name].sample(texts, n, torch.Generator().manual_seed(seed))
         for c, text in enumerate(texts):
             ax = _new_axis(fig, len(order), len(texts), r * len(texts) + c + 1, data)
             demos = data.demos_matching(data.text_spec(text).attributes)
             draw_trajectories(ax, data, data.trajectories[demos].numpy(), "k", alpha=0.8, lw=1.2)
-            draw_trajectories(ax, data, x[c].numpy(), COLORS[r % 10], alpha=0.45)
+            draw_trajectories(ax, data, x[c].numpy(), METHOD_COLORS[r % len(METHOD_COLORS)], alpha=0.45)
             if r == 0:
                 ax.set_title(_wrap(text), fontsize=8)
             if c == 0:
                 ax.text2D(-0.1, 0.5, DISPLAY_NAMES.get(name, name), transform=ax.transAxes, rotation=90, va="center",
                           fontsize=11) if data.name == "pouring" else ax.set_ylabel(DISPLAY_NAMES.get(name, name), fontsize=11)
-    fig.suptitle(f"{data.name}: samples of every method (colour) and the demos of each text (black)")
+    fig.suptitle(f"{data.name}: samples of every method (colour) and the demos of each text (black)", y=1 - 0.2 / height)
     return _save(fig, out)

@@ -43,3 +43,20 @@ def test_fast_text_vector_equals_encoder(tiny, encoder):
     assert torch.allclose(fast, encoder.encode([text])[0], atol=1e-5)
     with pytest.raises(Exception, match="empty"):
         FastSampler(model).text_vector("   ")
+
+
+def test_bfloat16_text_path_is_close_to_float32(tiny, encoder):
+    data = tasks.load("toy2d", tiny)
+    model = fit_method(tiny, "mmfp", data, encoder, seed=0, manifold=fit_manifold(tiny, data, seed=0, progress=False),
+                       progress=False)
+    text = "wander over to the goal by whichever gap you like"
+    encoder._memory.pop(text, None)
+    reference = encoder.encode([text])[0]
+    encoder._memory.pop(text, None)
+    low = FastSampler(model, "bfloat16").text_vector(text)
+    assert low.dtype == torch.float32
+    assert torch.nn.functional.cosine_similarity(low, reference, dim=0) > 0.9999
+    assert not torch.equal(low, reference)  # it did run in bfloat16
+    assert encoder.model[0].auto_model.embeddings.word_embeddings.weight.dtype == torch.float32  # shared model untouched
+    with pytest.raises(Exception, match="text_dtype"):
+        FastSampler(model, "float8")
