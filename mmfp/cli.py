@@ -320,7 +320,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
                 raise MMFPError(f"a study worker failed (exit codes {codes})")
             study = open_study(defn, storage)
         else:
-            study = optimize(defn, params, storage, args.n_trials, args.timeout, args.parent_run)
+            from mmfp.study import worker_id
+
+            study = optimize(defn, params, storage, args.n_trials, args.timeout, args.parent_run,
+                             worker_salt=worker_id() if c == "worker" else "")
         states = [t.state.name for t in study.trials]
         print(json.dumps({"study": defn.name, "trials": len(states), **{s: states.count(s) for s in sorted(set(states))}}))
         return 0

@@ -190,15 +190,33 @@ def storage_for(url: str):
                                           heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1))
 
 
-def open_study(defn: StudyDefinition, storage_url: str):
+def sampler_seed(study_seed: int, n_trials_stored: int, worker_salt: str = "") -> int:
+    """The sampler's seed for a process joining a study.
+
+    A fresh study run by one process is seeded with the study's seed (reproducible). A process that resumes a
+    study, or one of several workers, gets a seed mixed with the number of trials already stored and its
+    worker id: with one fixed seed, every resumed or parallel process would replay the same random start-up
+    trials (seen here: a resumed study re-ran an earlier trial's parameters exactly).
+    """
+    import zlib
+
+    if n_trials_stored == 0 and not worker_salt:
+        return int(study_seed)
+    return zlib.crc32(f"{study_seed}:{n_trials_stored}:{worker_salt}".encode())
+
+
+def open_study(defn: StudyDefinition, storage_url: str, worker_salt: str = ""):
     import optuna
 
-    kwargs = dict(study_name=defn.name, storage=storage_for(storage_url), load_if_exists=True,
-                  sampler=optuna.samplers.TPESampler(seed=defn.seed, n_startup_trials=8))
+    kwargs = dict(study_name=defn.name, storage=storage_for(storage_url), load_if_exists=True)
     if len(defn.directions) == 1:
-        return optuna.create_study(direction=defn.directions[0],
-                                   pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5), **kwargs)
-    return optuna.create_study(directions=list(defn.directions), **kwargs)
+        study = optuna.create_study(direction=defn.directions[0],
+                                    pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5), **kwargs)
+    else:
+        study = optuna.create_study(directions=list(defn.directions), **kwargs)
+    seed = sampler_seed(defn.seed, len(study.trials), worker_salt)
+    study.sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=8)
+    return study
 
 
 def parent_run(params: dict[str, Any], defn: StudyDefinition) -> str:
@@ -217,11 +235,12 @@ def parent_run(params: dict[str, Any], defn: StudyDefinition) -> str:
 
 
 def optimize(defn: StudyDefinition, params: dict[str, Any], storage_url: str, n_trials: int | None,
-             timeout: float | None, parent_run_id: str | None = None) -> Any:
-    """Run trials in this process until the study has ``n_trials`` finished trials (resumable)."""
+             timeout: float | None, parent_run_id: str | None = None, worker_salt: str = "") -> Any:
+    """Run trials in this process until the study has ``n_trials`` finished trials (resumable).
+    ``worker_salt`` (a worker's id) decorrelates the samplers of parallel workers."""
     import optuna
 
-    study = open_study(defn, storage_url)
+    study = open_study(defn, storage_url, worker_salt)
     parent = parent_run_id or parent_run(params, defn)
     target = n_trials if n_trials is not None else defn.n_trials
     done = sum(t.state.is_finished() for t in study.trials)

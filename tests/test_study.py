@@ -6,7 +6,8 @@ import optuna
 import pytest
 
 from mmfp.config import load_params
-from mmfp.study import StudyDefinition, get_study, optimize, register_study, study_names, validation_split
+from mmfp.study import (StudyDefinition, get_study, optimize, register_study, sampler_seed, study_names,
+                        validation_split)
 
 
 def _suggest(trial):
@@ -30,6 +31,12 @@ def test_definitions_cover_every_task_for_mmfp_and_each_family():
     assert values["manifold.pouring.latent_dim"] == 3 and values["methods.mmfp.pouring.velocity_hidden"] == [256] * 3
 
 
+def test_sampler_seed_is_the_studys_when_fresh_and_differs_per_resume_and_worker():
+    assert sampler_seed(7, 0) == 7
+    seeds = {sampler_seed(7, 0, "a:1"), sampler_seed(7, 0, "a:2"), sampler_seed(7, 3), sampler_seed(7, 4)}
+    assert len(seeds) == 4 and sampler_seed(7, 3, "a:1") == sampler_seed(7, 3, "a:1")
+
+
 def test_validation_texts_come_from_training_paraphrases(toy2d):
     train, val = validation_split(toy2d, 0.34)
     held = {p for ps in toy2d.paraphrases_heldout.values() for p in ps}
@@ -47,6 +54,7 @@ def test_study_runs_logs_and_resumes(tiny_params, tmp_path):
     assert [t.state.name for t in study.trials] == ["COMPLETE"]
     study = optimize(defn, params, storage, n_trials=2, timeout=None)  # resumes: one more trial
     assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
+    assert study.trials[0].params != study.trials[1].params  # the resumed sampler does not replay trial 0
     from mmfp import tracking
 
     trials = tracking.find_runs(params, "toy2d", {"stage": "study-trial", "study": "test-toy2d"})
