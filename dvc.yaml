@@ -217,8 +217,9 @@ stages:
     params:
       - evaluation
       - tasks.toy2d
-    metrics:
-      - metrics/toy2d/${item.method}/seed${item.seed}.json
+    metrics:   # in git (small): the tables can be rebuilt from a clone without the DVC cache
+      - metrics/toy2d/${item.method}/seed${item.seed}.json:
+          cache: false
 
   evaluate_pouring:
     matrix:
@@ -239,8 +240,9 @@ stages:
       - evaluation
       - tasks.pouring
       - ik
-    metrics:
-      - metrics/pouring/${item.method}/seed${item.seed}.json
+    metrics:   # in git (small): the tables can be rebuilt from a clone without the DVC cache
+      - metrics/pouring/${item.method}/seed${item.seed}.json:
+          cache: false
 
   evaluate_waving:
     matrix:
@@ -259,8 +261,9 @@ stages:
     params:
       - evaluation
       - tasks.waving
-    metrics:
-      - metrics/waving/${item.method}/seed${item.seed}.json
+    metrics:   # in git (small): the tables can be rebuilt from a clone without the DVC cache
+      - metrics/waving/${item.method}/seed${item.seed}.json:
+          cache: false
 
   report:
     foreach: [toy2d, pouring, waving]

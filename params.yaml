@@ -137,7 +137,9 @@ methods:
     # more steps where the latent targets are more scattered (seed 0: toy2d path valid 98.0 % at 8000
     # steps -> 99.4 % at 12000; waving style accuracy 84.6 % at 8000 -> 93.6 % at 16000)
     toy2d: {steps: 12000}
-    pouring: {}
+    # 5 midpoint steps on pouring: seed 0 accuracy 99.3/99.8/99.0 %, MMD L3 0.0002, jerk 9.8e-5 (10 steps:
+    # 99.25/99.8/99.05 %, 0.0002, 9.4e-5) for 4.7 ms less per 100 samples
+    pouring: {ode_steps: 5}
     waving: {steps: 24000}
   # --- trajectory-space baselines (ddpm, fm, rfm) ---
   ddpm:   # baselines/ddpm.py: DDPM in flat normalised trajectory coordinates (SE(3): local exp coords)

@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--from-mlflow", action="store_true", help="read the newest evaluate runs from MLflow instead")
     rep.add_argument("--out", default="reports/tables")
     rep.add_argument("--readme", default=None, help="also replace the <!-- table:TASK --> block of this file")
+    rep.add_argument("--keep-previous", action="store_true",
+                     help="keep, marked with a dagger, the rows of the pipeline's methods that have no metrics now "
+                          "from the table already in --out (a partial rebuild)")
     _add_common(rep)
 
     clf = sub.add_parser("classifier", help="train a task's attribute classifiers (for the accuracy columns)")
@@ -187,7 +190,7 @@ def _cmd_embed(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.report import collect_from_files, collect_from_mlflow, summarise, write_tables
+    from mmfp.report import carry_over, collect_from_files, collect_from_mlflow, summarise, write_tables
 
     params = load_params(args.params, args.overrides)
     for task in args.task:
@@ -199,7 +202,13 @@ def _cmd_report(args: argparse.Namespace) -> int:
             if not files:
                 raise MMFPError(f"no metrics files under {Path(args.metrics_dir) / task}; run `dvc repro` or `mmfp evaluate --out`")
             df = collect_from_files(files)
-        paths = write_tables(summarise(df, task), task, Path(args.out))
+        summary = summarise(df, task)
+        previous_csv = Path(args.out) / f"{task}.csv"
+        if args.keep_previous and previous_csv.is_file():
+            import pandas as pd
+
+            summary = carry_over(summary, pd.read_csv(previous_csv), params["pipeline"]["methods"][task])
+        paths = write_tables(summary, task, Path(args.out))
         for p in paths:
             print(f"wrote {p}")
         if args.readme:

@@ -1,8 +1,9 @@
 """Result tables (md, tex, csv) from per-seed metrics JSON files, or from MLflow runs alone.
 
-CSV: long format ``method,metric,column,mean,std,n_seeds,paper``; accuracies and IK feasibility are
-fractions in the CSV and percentages in md/tex. Every cell is mean ± std over seeds, the paper's value
-beside it; the best mean per column among our rows is bold.
+CSV: long format ``method,metric,column,mean,std,n_seeds,paper,carried``; accuracies and IK feasibility
+are fractions in the CSV and percentages in md/tex. Every cell is mean ± std over seeds, the paper's value
+beside it; the best mean per column among our rows is bold. ``carried`` marks rows kept from a previous
+table because their per-seed metrics were not rebuilt (``carry_over``); md/tex mark them with a dagger.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ import pandas as pd
 from mmfp.errors import MMFPError
 from mmfp.paper import DISPLAY_NAMES, TABLE_ROWS, paper_value
 
-CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper"]
+CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper", "carried"]
+CARRIED_MARK = " †"
 HIGHER_IS_BETTER = {"accuracy", "ik_feasible"}
 SCALAR_METRICS = ("jerk", "sample_ms", "ik_feasible")
 
@@ -91,8 +93,24 @@ def summarise(df: pd.DataFrame, task: str) -> pd.DataFrame:
                 continue
             out.append({"method": method, "metric": metric, "column": col, "mean": float(np.mean(vals)),
                         "std": float(np.std(vals)), "n_seeds": int(len(vals)),
-                        "paper": paper_value(task, method, metric, col)})
+                        "paper": paper_value(task, method, metric, col), "carried": False})
     return pd.DataFrame(out, columns=CSV_HEADER)
+
+
+def carry_over(summary: pd.DataFrame, previous: pd.DataFrame, methods: Iterable[str]) -> pd.DataFrame:
+    """``summary`` plus the rows of ``previous`` (an earlier table's CSV) for those of ``methods`` that
+    ``summary`` lacks, marked ``carried``: a partial rebuild keeps the other rows of the table, visibly.
+    Rows come in the paper's order; methods outside ``methods`` are never carried."""
+    if "carried" not in previous.columns:
+        previous = previous.assign(carried=False)
+    missing = [m for m in methods if m not in set(summary["method"]) and m in set(previous["method"])]
+    if not missing:
+        return summary
+    kept = previous[previous["method"].isin(missing)][CSV_HEADER].assign(carried=True)
+    both = pd.concat([summary, kept], ignore_index=True)
+    order = {m: i for i, m in enumerate(list(methods) + sorted(set(both["method"]) - set(methods)))}
+    both = both.assign(_order=both["method"].map(order)).sort_values("_order", kind="stable")
+    return both.drop(columns="_order").reset_index(drop=True)
 
 
 def _fmt(metric: str, v: float | None, std: float | None = None) -> str:
@@ -125,8 +143,9 @@ def _cells(summary: pd.DataFrame, task: str, bold) -> tuple[list[str], list[list
         sub = summary[(summary["metric"] == m) & (summary["column"] == c)]
         best[(m, c)] = sub["mean"].max() if m in HIGHER_IS_BETTER else sub["mean"].min()
     rows = []
+    carried = set(summary[summary["carried"].astype(bool)]["method"]) if "carried" in summary else set()
     for method in summary["method"].unique():
-        row = [DISPLAY_NAMES.get(method, method)]
+        row = [DISPLAY_NAMES.get(method, method) + (CARRIED_MARK if method in carried else "")]
         for m, c in cols:
             sub = summary[(summary["method"] == method) & (summary["metric"] == m) & (summary["column"] == c)]
             if sub.empty:
@@ -151,6 +170,9 @@ def to_markdown(summary: pd.DataFrame, task: str) -> str:
              "accuracies in %; best of our rows in bold.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    if "carried" in summary and summary["carried"].astype(bool).any():
+        lines += ["", f"{CARRIED_MARK.strip()} not rebuilt in this build: mean ± std kept from the previous table "
+                  "(their per-seed metrics were not available)."]
     return "\n".join(lines) + "\n"
 
 

@@ -75,3 +75,19 @@ def test_report_from_mlflow_matches_metrics(metrics_dir, tmp_path, tiny_params, 
 def test_missing_metrics_is_a_clear_error(tmp_path, capsys):
     assert main(["report", "--task", "waving", "--metrics-dir", str(tmp_path)]) == 2
     assert "no metrics files" in capsys.readouterr().err
+
+
+def test_keep_previous_carries_missing_methods_marked(metrics_dir, tmp_path, tiny_params, capsys):
+    out = tmp_path / "tables"
+    assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out)]) == 0
+    for f in (metrics_dir / "pouring" / "mmp").glob("*.json"):
+        f.unlink()  # a partial rebuild: only MMFP's metrics are here now
+    assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out),
+                 "--params", str(tiny_params), "--keep-previous"]) == 0
+    csv = pd.read_csv(out / "pouring.csv")
+    assert list(csv.columns) == CSV_HEADER and list(csv.method.unique()) == ["mmp", "mmfp"]
+    assert csv[csv.method == "mmp"].carried.all() and not csv[csv.method == "mmfp"].carried.any()
+    md = (out / "pouring.md").read_text()
+    assert next(l for l in md.splitlines() if l.startswith("| MMP †")) and "† not rebuilt" in md
+    assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out)]) == 0
+    assert list(pd.read_csv(out / "pouring.csv").method.unique()) == ["mmfp"]  # without the flag: only what is here
