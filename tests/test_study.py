@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import optuna
 import pytest
 
@@ -62,6 +64,14 @@ def test_study_runs_logs_and_resumes(tiny_params, tmp_path):
     assert len(trials) == 2 and len(parents) == 1
     assert all(r.data.tags["mlflow.parentRunId"] == parents[0].info.run_id for r in trials)
     assert all("objective" in r.data.metrics for r in trials)
+    from mmfp.study_plots import write_study_tables
+
+    written = write_study_tables(study, tmp_path / "tables")
+    csv = __import__("pandas").read_csv(tmp_path / "tables" / "trials.csv")
+    assert list(csv["number"]) == [0, 1] and list(csv["state"]) == ["COMPLETE", "COMPLETE"]
+    assert {c for c in csv.columns if c.startswith("params_")} == {f"params_{k}" for k in study.trials[0].params}
+    imp = json.loads((tmp_path / "tables" / "importances.json").read_text())
+    assert len(written) == 2 and imp["complete_trials"] == 2 and set(imp["importances"]) <= set(study.trials[0].params)
 
 
 def test_failing_trial_is_recorded_and_study_goes_on(tiny_params, tmp_path):
