@@ -140,7 +140,9 @@ methods:
     # 5 midpoint steps on pouring: seed 0 accuracy 99.3/99.8/99.0 %, MMD L3 0.0002, jerk 9.8e-5 (10 steps:
     # 99.25/99.8/99.05 %, 0.0002, 9.4e-5) for 4.7 ms less per 100 samples
     pouring: {ode_steps: 5}
-    waving: {steps: 24000}
+    # waving, seed 0, 5 midpoint steps: gamma 1.0 -> both 95.5 %, 0.3 -> 96.6 %, 0.1 -> 97.5 % (robust MMD L3
+    # 0.22 at 0.3 and 0.1): the regulariser traded accuracy for no robustness gain here
+    waving: {steps: 24000, ode_steps: 5, gamma: 0.1}
   # --- trajectory-space baselines (ddpm, fm, rfm) ---
   ddpm:   # baselines/ddpm.py: DDPM in flat normalised trajectory coordinates (SE(3): local exp coords)
     default:

@@ -57,7 +57,9 @@ class AttributeClassifier(nn.Module):
         self.attribute_values = {k: list(v) for k, v in attribute_values.items()}
         self.coords = TrajectoryCoordinates(space, T, q_shape)
         d = self.coords.step_dim * cfg.n_time
-        self.heads = nn.ModuleDict({k: mlp(d, cfg.hidden, len(v)) for k, v in self.attribute_values.items()})
+        with torch.random.fork_rng():  # initial weights from cfg.seed, not from the process's global RNG state
+            torch.manual_seed(cfg.seed)
+            self.heads = nn.ModuleDict({k: mlp(d, cfg.hidden, len(v)) for k, v in self.attribute_values.items()})
 
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """(N, T, *Q) -> normalised per-step features (N, T, step_dim)."""

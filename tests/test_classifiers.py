@@ -29,3 +29,23 @@ def test_cache_is_reused_only_for_same_config_and_data(pouring, tmp_path):
     other.trajectories[0, :, :3, 3] += 0.01
     load_or_train(other, cfg, path)
     assert path.stat().st_mtime_ns != stamp  # other data: retrained
+
+
+def test_initial_weights_come_from_the_config_seed_not_the_global_rng(pouring):
+    from mmfp.classifiers import AttributeClassifier
+
+    def build(global_seed: int, seed: int = 0):
+        torch.manual_seed(global_seed)  # as if the process had drawn other random numbers before
+        cfg = ClassifierConfig(steps=1, n_test=4, seed=seed)
+        return AttributeClassifier(pouring.space, pouring.horizon, tuple(pouring.trajectories.shape[2:]),
+                                   pouring.attribute_values, cfg)
+
+    a, b, c = build(1), build(2), build(1, seed=1)
+    assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+    assert not all(torch.equal(p, q) for p, q in zip(a.parameters(), c.parameters()))
+    torch.manual_seed(5)
+    expected = torch.rand(3)
+    torch.manual_seed(5)
+    AttributeClassifier(pouring.space, pouring.horizon, tuple(pouring.trajectories.shape[2:]), pouring.attribute_values,
+                        ClassifierConfig(steps=1, n_test=4))
+    assert torch.equal(torch.rand(3), expected)  # the global RNG stream is left as it was
