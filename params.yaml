@@ -312,4 +312,6 @@ ik:
   time_stride: 4                       # check every k-th pose
 
 study:
-  storage: sqlite:///studies/optuna.db   # any RDB URL (postgresql://...) or journal:FILE for several local workers
+  # Optuna's append-only journal, a text file kept in git: a study survives a lost machine and resumes from
+  # any clone; several local workers share it (file lock). Machines: an RDB URL (postgresql://...).
+  storage: journal:studies/optuna.journal

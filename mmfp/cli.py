@@ -124,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("name")
         sp.add_argument("--n-trials", type=int, default=None, help="total finished trials to reach (default: the study's)")
         sp.add_argument("--timeout", type=float, default=None, help="seconds")
-        sp.add_argument("--storage", default=None, help="default sqlite:///studies/optuna.db; any RDB URL or journal:FILE")
+        sp.add_argument("--storage", default=None, help="default: params.yaml study.storage (journal:studies/optuna.journal); "
+                        "any RDB URL (sqlite:///..., postgresql://...) or journal:FILE")
         sp.add_argument("--workers", type=int, default=1, help="worker processes on this machine")
         sp.add_argument("--parent-run", default=None, help=argparse.SUPPRESS)
         _add_common(sp)
@@ -136,6 +137,11 @@ def build_parser() -> argparse.ArgumentParser:
     sb.add_argument("--storage", default=None)
     sb.add_argument("--apply", action="store_true", help="also write the best values into params.yaml")
     _add_common(sb)
+    sc = ssub.add_parser("copy", help="copy a study, trials and all, to another storage (e.g. sqlite -> the journal in git)")
+    sc.add_argument("name")
+    sc.add_argument("--storage", default=None, help="where it is now (default: params.yaml study.storage)")
+    sc.add_argument("--to", required=True, help="where it goes: journal:FILE or an RDB URL; must not hold the study yet")
+    _add_common(sc)
     spl = ssub.add_parser("plot", help="history, importances, parallel coordinates under reports/studies/NAME/")
     spl.add_argument("name")
     spl.add_argument("--storage", default=None)
@@ -277,9 +283,11 @@ def _storage(params: dict, url: str | None) -> str:
 
     if url:
         return url
-    default = params.get("study", {}).get("storage", "sqlite:///studies/optuna.db")
+    default = params.get("study", {}).get("storage", "journal:studies/optuna.journal")
     if default.startswith("sqlite:///") and not default.startswith("sqlite:////"):
         default = "sqlite:///" + str(resolve_path(params, default[len("sqlite:///"):]).resolve())
+    if default.startswith("journal:"):
+        default = "journal:" + str(resolve_path(params, default[len("journal:"):]).resolve())
     return default
 
 
@@ -335,6 +343,12 @@ def _cmd_study(args: argparse.Namespace) -> int:
                              worker_salt=worker_id() if c == "worker" else "")
         states = [t.state.name for t in study.trials]
         print(json.dumps({"study": defn.name, "trials": len(states), **{s: states.count(s) for s in sorted(set(states))}}))
+        return 0
+    if c == "copy":
+        from mmfp.study import copy_study
+
+        n = copy_study(defn.name, storage, args.to)
+        print(f"copied study {defn.name} ({n} trials) to {args.to}")
         return 0
     study = open_study(defn, storage)
     complete = [t for t in study.trials if t.state.name == "COMPLETE"]

@@ -175,8 +175,11 @@ def storage_for(url: str):
     from optuna.storages import RetryHeartbeatStaleTrialCallback
 
     if url.startswith("journal:"):
+        from pathlib import Path
+
         from optuna.storages.journal import JournalFileBackend
 
+        Path(url[len("journal:"):]).parent.mkdir(parents=True, exist_ok=True)
         return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
     if url.startswith("sqlite:///"):
         from pathlib import Path
@@ -188,6 +191,20 @@ def storage_for(url: str):
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=90,
                                           heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1))
+
+
+def copy_study(name: str, from_url: str, to_url: str) -> int:
+    """Copy study ``name`` with all its trials from one storage to another; returns the number of trials.
+    The target must not hold a study of that name (nothing is merged or overwritten)."""
+    import optuna
+
+    source, target = storage_for(from_url), storage_for(to_url)
+    if name not in {s.study_name for s in optuna.get_all_study_summaries(storage=source)}:
+        raise MMFPError(f"no study {name!r} in {from_url}; `mmfp study list --storage URL` shows what is there")
+    if name in {s.study_name for s in optuna.get_all_study_summaries(storage=target)}:
+        raise MMFPError(f"{to_url} already holds a study {name!r}; copy to another storage or delete it there first")
+    optuna.copy_study(from_study_name=name, from_storage=source, to_storage=target)
+    return len(optuna.load_study(study_name=name, storage=target).trials)
 
 
 def sampler_seed(study_seed: int, n_trials_stored: int, worker_salt: str = "") -> int:

@@ -80,3 +80,20 @@ def test_failing_trial_is_recorded_and_study_goes_on(tiny_params, tmp_path):
                                           n_trials=2, n_samples=4))
     study = optimize(defn, params, f"sqlite:///{tmp_path / 'o.db'}", n_trials=2, timeout=None)
     assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE"]
+
+
+def test_copy_study_to_journal_keeps_trials_and_refuses_to_overwrite(tiny_params, tmp_path, capsys):
+    from mmfp.cli import main
+
+    params = load_params(tiny_params)
+    defn = register_study(StudyDefinition(name="test-copy", task="toy2d", method="mmfp", suggest=_suggest,
+                                          n_trials=1, n_samples=4))
+    src = f"sqlite:///{tmp_path / 'o.db'}"
+    study = optimize(defn, params, src, n_trials=1, timeout=None)
+    dst = f"journal:{tmp_path / 'j' / 'optuna.journal'}"
+    assert main(["study", "copy", "test-copy", "--storage", src, "--to", dst, "--params", str(tiny_params)]) == 0
+    copied = optuna.load_study(study_name="test-copy", storage=optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(dst[len("journal:"):])))
+    assert [(t.params, t.value) for t in copied.trials] == [(t.params, t.value) for t in study.trials]
+    assert main(["study", "copy", "test-copy", "--storage", src, "--to", dst, "--params", str(tiny_params)]) == 2
+    assert "already holds" in capsys.readouterr().err
