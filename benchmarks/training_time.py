@@ -1,7 +1,9 @@
-"""Benchmark report: wall time of the training and evaluation runs recorded in MLflow, per task, method and stage.
+"""Benchmark report: wall time of the training runs recorded in MLflow, per task, method and stage.
 
 Reads the finished runs of each task's experiment (tags task, method, stage, seed) and prints, per
-(task, method, stage), the number of runs and their median / max minutes. Runs that shared the machine with
+(task, method, stage) -- ``manifold`` (the motion manifold) and ``model`` (everything else) -- the number of
+runs and their median / max minutes. (Evaluation runs are opened only to log finished results, so their
+MLflow duration is not the evaluation's.) Runs that shared the machine with
 other jobs are slower than on an idle machine; the `load` column says how many runs of this table overlapped
 each run on average (1.0 = it ran alone).
 
@@ -30,7 +32,7 @@ def main() -> None:
         since_ms = int(datetime.strptime(args.since, "%Y-%m-%d").replace(tzinfo=timezone.utc).timestamp() * 1000)
     spans = []  # (task, method, stage, start_ms, end_ms)
     for task in args.task or ["toy2d", "pouring", "waving"]:
-        for stage in ("manifold", "model", "evaluate"):
+        for stage in ("manifold", "model"):
             for run in tracking.find_runs(params, task, {"stage": stage}):
                 info = run.info
                 if info.end_time and info.start_time >= since_ms:
