@@ -35,6 +35,11 @@ class StudyDefinition:
     n_samples: int = 50  # samples per validation text
     val_fraction: float = 0.34  # share of each text's training paraphrases held back for validation
     seed: int = 0
+    # pruning (single objective): the validation metric reported each epoch, divided by the value of the params
+    # key ``prune_divide_by`` when set. It must be comparable across trials: MMFP's val/loss adds gamma x the
+    # text term and its flow-matching loss grows with the latent dim, so pruning on it killed every m >= 4 trial.
+    prune_monitor: str | None = "val/loss"
+    prune_divide_by: str | None = None
 
 
 _STUDIES: dict[str, StudyDefinition] = {}
@@ -76,6 +81,43 @@ def set_nested(params: dict[str, Any], dotted: str, value: Any) -> None:
             node[p] = {}
         node = node[p]
     node[parts[-1]] = value
+
+
+def lookup(params: dict[str, Any], dotted: str) -> Any:
+    """``params`` value at a dotted key; a task block without the key falls back to its ``default`` block."""
+    parts = dotted.split(".")
+    node: Any = params
+    for i, part in enumerate(parts):
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif i == len(parts) - 1 and isinstance(node, dict) and i >= 1:
+            return lookup(params, ".".join(parts[:-2] + ["default", part]))
+        else:
+            raise MMFPError(f"params.yaml has no key {dotted!r}")
+    return node
+
+
+def pruning_callback(trial, monitor: str, divide_by: float = 1.0):
+    """optuna-integration's Lightning pruning callback, reporting ``monitor / divide_by`` each validation epoch."""
+    import warnings
+
+    import optuna
+    from optuna_integration import PyTorchLightningPruningCallback
+
+    class ScaledPruning(PyTorchLightningPruningCallback):
+        def on_validation_end(self, trainer, pl_module) -> None:
+            if trainer.sanity_checking:
+                return
+            score = trainer.callback_metrics.get(self.monitor)
+            if score is None:
+                warnings.warn(f"pruning: {self.monitor!r} is not logged by this method; the trial is not pruned")
+                return
+            epoch = pl_module.current_epoch
+            self._trial.report(float(score) / divide_by, step=epoch)
+            if self._trial.should_prune():
+                raise optuna.TrialPruned(f"Trial was pruned at epoch {epoch}.")
+
+    return ScaledPruning(trial, monitor=monitor)
 
 
 def validation_split(data, fraction: float):
@@ -149,10 +191,9 @@ def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id:
         mlflow.log_params({k: v for k, v in values.items()})
         manifold = fit_manifold(params, train, defn.seed, progress=False) if get_method(defn.method).needs_manifold else None
         callbacks = []
-        if len(defn.directions) == 1:
-            from optuna_integration import PyTorchLightningPruningCallback
-
-            callbacks.append(PyTorchLightningPruningCallback(trial, monitor="val/loss"))
+        if len(defn.directions) == 1 and defn.prune_monitor:
+            scale = float(lookup(params, defn.prune_divide_by)) if defn.prune_divide_by else 1.0
+            callbacks.append(pruning_callback(trial, defn.prune_monitor, scale))
         try:
             model = fit_method(params, defn.method, train, encoder, defn.seed, manifold, progress=False,
                                logger=_mlflow_logger(params, active.info.run_id), callbacks=callbacks)

@@ -28,4 +28,5 @@ for _method in ("tcvae", "mmp"):
     for _task in ("toy2d", "pouring", "waving"):
         register_study(StudyDefinition(name=f"{_method}-{_task}", task=_task, method=_method,
                                        suggest=_space(_method, _task),
-                                       budget={f"methods.{_method}.{_task}.steps": 1500}, n_trials=30))
+                                       budget={f"methods.{_method}.{_task}.steps": 1500}, n_trials=30,
+                                       prune_monitor="val/recon"))  # val/loss weighs in beta / the latent terms

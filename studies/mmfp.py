@@ -33,4 +33,6 @@ def _space(task: str):
 
 for _task in ("toy2d", "pouring", "waving"):
     register_study(StudyDefinition(name=f"mmfp-{_task}", task=_task, method="mmfp", suggest=_space(_task),
-                                   budget=TRIAL_BUDGET[_task], n_trials=30))
+                                   budget=TRIAL_BUDGET[_task], n_trials=30,
+                                   # flow-matching loss per latent dimension: comparable across m and gamma
+                                   prune_monitor="val/flow_matching", prune_divide_by=f"manifold.{_task}.latent_dim"))

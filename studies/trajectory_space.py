@@ -29,4 +29,5 @@ for _method, _tasks in TASKS.items():
     for _task in _tasks:
         register_study(StudyDefinition(name=f"{_method}-{_task}", task=_task, method=_method,
                                        suggest=_space(_method, _task),
-                                       budget={f"methods.{_method}.{_task}.steps": 1500}, n_trials=30))
+                                       budget={f"methods.{_method}.{_task}.steps": 1500}, n_trials=30,
+                                       prune_monitor="val/x0_mse" if _method == "ddpm" else "val/flow_matching"))

@@ -97,3 +97,36 @@ def test_copy_study_to_journal_keeps_trials_and_refuses_to_overwrite(tiny_params
     assert [(t.params, t.value) for t in copied.trials] == [(t.params, t.value) for t in study.trials]
     assert main(["study", "copy", "test-copy", "--storage", src, "--to", dst, "--params", str(tiny_params)]) == 2
     assert "already holds" in capsys.readouterr().err
+
+
+def test_pruning_reports_the_monitored_metric_per_latent_dim_and_prunes():
+    from types import SimpleNamespace
+
+    import torch
+
+    from mmfp.study import lookup, pruning_callback
+
+    params = {"manifold": {"default": {"latent_dim": 3}, "waving": {"latent_dim": 6}, "pouring": {}}}
+    assert lookup(params, "manifold.waving.latent_dim") == 6 and lookup(params, "manifold.pouring.latent_dim") == 3
+    with pytest.raises(Exception, match="no key"):
+        lookup(params, "methods.mmfp.waving.gamma")
+    reported = []
+    trial = SimpleNamespace(report=lambda v, step: reported.append((v, step)), should_prune=lambda: len(reported) > 1)
+    cb = pruning_callback(trial, "val/flow_matching", divide_by=6.0)
+    trainer = SimpleNamespace(sanity_checking=False, callback_metrics={"val/flow_matching": torch.tensor(3.0)})
+    cb.on_validation_end(trainer, SimpleNamespace(current_epoch=0))
+    assert reported == [(0.5, 0)]
+    with pytest.raises(optuna.TrialPruned):
+        cb.on_validation_end(trainer, SimpleNamespace(current_epoch=1))
+    cb.on_validation_end(SimpleNamespace(sanity_checking=True, callback_metrics={}), SimpleNamespace(current_epoch=2))
+    assert len(reported) == 2  # the sanity check is not reported
+
+
+def test_every_study_prunes_on_a_metric_its_method_logs():
+    logged = {"mmfp": {"val/flow_matching"}, "tcvae": {"val/recon"}, "mmp": {"val/recon"}, "ddpm": {"val/x0_mse"},
+              "fm": {"val/flow_matching"}, "rfm": {"val/flow_matching"}}
+    for name in study_names():
+        defn = get_study(name)
+        if name.startswith("test-"):
+            continue
+        assert defn.prune_monitor in logged[defn.method], name
