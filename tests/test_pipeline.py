@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from mmfp.config import REPO_ROOT
+from mmfp.report import CSV_HEADER
 
 
 def _dvc_yaml() -> dict:
@@ -84,7 +85,7 @@ def test_quick_profile_end_to_end(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     for task in ("toy2d", "pouring", "waving"):
         csv = pd.read_csv(repo / "reports" / "tables" / f"{task}.csv")
-        assert list(csv.columns) == ["method", "metric", "column", "mean", "std", "n_seeds", "paper"]
+        assert list(csv.columns) == CSV_HEADER and not csv["carried"].any()
         assert "mmfp" in set(csv["method"])
         assert (repo / "reports" / "tables" / f"{task}.md").read_text().startswith("Mean")
     # nothing changed: a second repro runs nothing
