@@ -13,6 +13,25 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
+IMPORTANCE_SEEDS = tuple(range(8))
+
+
+def importance_evaluator():
+    """fANOVA averaged over ``IMPORTANCE_SEEDS`` random forests, for the plot and the JSON alike. (Optuna 5's
+    default evaluator is PED-ANOVA, which ranks differently on ~10 complete trials: waving latent dim 0.28 there,
+    0.05-0.07 under fANOVA with any seed; the plot and the numbers used to come from different evaluators.)"""
+    import numpy as np
+    from optuna.importance import BaseImportanceEvaluator, FanovaImportanceEvaluator
+
+    class MeanFanova(BaseImportanceEvaluator):
+        def evaluate(self, study, params=None, *, target=None):
+            runs = [FanovaImportanceEvaluator(seed=s).evaluate(study, params, target=target) for s in IMPORTANCE_SEEDS]
+            mean = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+            return dict(sorted(mean.items(), key=lambda kv: -kv[1]))
+
+    return MeanFanova()
+
+
 def plot_study(study, out_dir: Path) -> list[Path]:
     import optuna.visualization.matplotlib as ovm
 
@@ -22,7 +41,7 @@ def plot_study(study, out_dir: Path) -> list[Path]:
     n_complete = sum(t.state.name == "COMPLETE" for t in study.trials)
     plots = [("history", ovm.plot_optimization_history), ("parallel_coordinates", ovm.plot_parallel_coordinate)]
     if n_complete >= 2:
-        plots.append(("importances", ovm.plot_param_importances))
+        plots.append(("importances", lambda st: ovm.plot_param_importances(st, evaluator=importance_evaluator())))
     for name, fn in plots:
         ax = fn(study)
         fig = ax.figure if hasattr(ax, "figure") else ax[0].figure
@@ -37,7 +56,7 @@ def plot_study(study, out_dir: Path) -> list[Path]:
 
 def write_study_tables(study, out_dir: Path) -> list[Path]:
     """``trials.csv`` (one row per trial: number, state, objective value(s), params, worker) and, with two or
-    more complete single-objective trials, ``importances.json`` (fANOVA, fixed seed)."""
+    more complete single-objective trials, ``importances.json`` (fANOVA averaged over seeds, as in the plot)."""
     import optuna
 
     out_dir = Path(out_dir)
@@ -48,10 +67,10 @@ def write_study_tables(study, out_dir: Path) -> list[Path]:
     written = [trials]
     n_complete = sum(t.state.name == "COMPLETE" for t in study.trials)
     if n_complete >= 2 and len(study.directions) == 1:
-        evaluator = optuna.importance.FanovaImportanceEvaluator(seed=0)
-        importances = optuna.importance.get_param_importances(study, evaluator=evaluator)
+        importances = optuna.importance.get_param_importances(study, evaluator=importance_evaluator())
         p = out_dir / "importances.json"
-        p.write_text(json.dumps({"study": study.study_name, "complete_trials": n_complete, "evaluator": "fanova(seed=0)",
+        p.write_text(json.dumps({"study": study.study_name, "complete_trials": n_complete,
+                                 "evaluator": f"fanova, mean over seeds {list(IMPORTANCE_SEEDS)}",
                                  "importances": {k: round(float(v), 4) for k, v in importances.items()}}, indent=1))
         written.append(p)
     return written
