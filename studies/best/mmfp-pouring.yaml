@@ -1,15 +1,15 @@
 study: mmfp-pouring
-trial: 1
+trial: 25
 values:
-- 0.2056754004665096
+- 0.13460998956809397
 overrides:
   manifold.pouring.latent_dim: 6
-  manifold.pouring.eta: 1.92373050965465e-06
-  manifold.pouring.delta: 0.00022310905607443037
-  manifold.pouring.lr: 0.00031429657773259553
+  manifold.pouring.eta: 0.00019121153371190176
+  manifold.pouring.delta: 0.0001071478496120077
+  manifold.pouring.lr: 0.00036858315373745106
   methods.mmfp.pouring.text_dim: 7
-  methods.mmfp.pouring.gamma: 2.1600820741402047
-  methods.mmfp.pouring.lr: 0.002223992933390404
+  methods.mmfp.pouring.gamma: 0.5575356601633531
+  methods.mmfp.pouring.lr: 0.0024828983274506286
   methods.mmfp.pouring.velocity_hidden:
   - 128
   - 128
