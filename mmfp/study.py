@@ -37,7 +37,7 @@ class StudyDefinition:
     seed: int = 0
     # pruning (single objective): the validation metric reported each epoch, divided by the value of the params
     # key ``prune_divide_by`` when set. It must be comparable across trials: MMFP's val/loss adds gamma x the
-    # text term and its flow-matching loss grows with the latent dim, so pruning on it killed every m >= 4 trial.
+    # text term and its flow-matching loss grows with the latent dim (pruned on it: 20 of 21 pruned trials had m >= 4).
     prune_monitor: str | None = "val/loss"
     prune_divide_by: str | None = None
 
@@ -212,19 +212,17 @@ def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id:
 
 def storage_for(url: str):
     """An Optuna storage; RDB URLs get heartbeats so that a killed worker's trial is retried."""
+    from pathlib import Path
+
     import optuna
     from optuna.storages import RetryHeartbeatStaleTrialCallback
 
     if url.startswith("journal:"):
-        from pathlib import Path
-
         from optuna.storages.journal import JournalFileBackend
 
         Path(url[len("journal:"):]).parent.mkdir(parents=True, exist_ok=True)
         return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
     if url.startswith("sqlite:///"):
-        from pathlib import Path
-
         Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
     import warnings
 
