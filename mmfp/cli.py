@@ -308,7 +308,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if c == "list":
         import optuna
 
-        for summary in optuna.get_all_study_summaries(storage=storage):
+        from mmfp.study import storage_for
+
+        for summary in optuna.get_all_study_summaries(storage=storage_for(storage)):
             best = summary.best_trial.value if summary.best_trial is not None else None
             print(f"{summary.study_name:24s} trials={summary.n_trials:4d} best={best}")
         if not study_names():

@@ -97,6 +97,8 @@ def test_copy_study_to_journal_keeps_trials_and_refuses_to_overwrite(tiny_params
     assert [(t.params, t.value) for t in copied.trials] == [(t.params, t.value) for t in study.trials]
     assert main(["study", "copy", "test-copy", "--storage", src, "--to", dst, "--params", str(tiny_params)]) == 2
     assert "already holds" in capsys.readouterr().err
+    assert main(["study", "list", "--storage", dst, "--params", str(tiny_params)]) == 0  # a journal URL lists too
+    assert "test-copy" in capsys.readouterr().out
 
 
 def test_pruning_reports_the_monitored_metric_per_latent_dim_and_prunes():
