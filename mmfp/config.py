@@ -46,19 +46,43 @@ def load_params(path: str | Path | None = None, overrides: list[str] | None = No
 
 
 def apply_override(params: dict[str, Any], item: str) -> None:
-    """Apply one ``a.b.c=value`` override in place; the key must already exist."""
+    """Apply one ``a.b.c=value`` override in place. The key must exist, or be a key of a sibling
+    ``default`` block: ``manifold.waving.latent_dim`` is valid because ``manifold.default.latent_dim``
+    exists, and creates the ``waving`` block or key."""
     if "=" not in item:
         raise MMFPError(f"bad override {item!r}: expected key=value, e.g. tasks.toy2d.seed=3")
     key, raw = item.split("=", 1)
     parts = key.strip().split(".")
+    if not _known_key(params, parts):
+        raise MMFPError(f"unknown params key {key!r}; see params.yaml for the valid keys")
     node: Any = params
     for part in parts[:-1]:
-        if not isinstance(node, dict) or part not in node:
-            raise MMFPError(f"unknown params key {key!r}: {part!r} not found; see params.yaml")
-        node = node[part]
-    if not isinstance(node, dict) or parts[-1] not in node:
-        raise MMFPError(f"unknown params key {key!r}; see params.yaml for the valid keys")
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise MMFPError(f"params key {key!r}: {part!r} is a value, not a section")
     node[parts[-1]] = yaml.safe_load(raw)
+
+
+def _known_key(params: dict[str, Any], parts: list[str]) -> bool:
+    """Whether ``parts`` exists in ``params``, or under a ``default`` block beside one of its sections."""
+
+    def exists(node: Any, rest: list[str]) -> bool:
+        for part in rest:
+            if not isinstance(node, dict) or part not in node:
+                return False
+            node = node[part]
+        return True
+
+    node: Any = params
+    for depth, part in enumerate(parts):
+        if not isinstance(node, dict):
+            return False
+        if isinstance(node.get("default"), dict) and part != "default" and exists(node["default"], parts[depth + 1:]):
+            return True
+        if part not in node:
+            return False
+        node = node[part]
+    return True
 
 
 def section(params: dict[str, Any], *keys: str) -> dict[str, Any]:

@@ -226,10 +226,24 @@ def storage_for(url: str):
         Path(url[len("sqlite:///"):]).parent.mkdir(parents=True, exist_ok=True)
     import warnings
 
-    with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 5 (stable since 2.8 in practice)
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return optuna.storages.RDBStorage(url, heartbeat_interval=30, grace_period=90,
-                                          heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1))
+    import sqlalchemy.exc
+
+    hint = "use sqlite:///FILE.db, postgresql://USER@HOST:PORT/DB or journal:FILE"
+    try:
+        with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna 5 (stable since 2.8 in practice)
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(
+                url, heartbeat_interval=30, grace_period=90,
+                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=1))
+    except sqlalchemy.exc.ArgumentError:
+        raise MMFPError(f"storage URL {url!r} is not a database URL; {hint}") from None
+    except sqlalchemy.exc.NoSuchModuleError:
+        raise MMFPError(f"storage URL {url!r} names an unknown database dialect; {hint}") from None
+    except ModuleNotFoundError as exc:
+        raise MMFPError(f"storage URL {url!r} needs the Python package {exc.name!r}; pip install it") from None
+    except (sqlalchemy.exc.OperationalError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise MMFPError(f"cannot open storage {url!r}: {first}") from None
 
 
 def copy_study(name: str, from_url: str, to_url: str) -> int:

@@ -38,3 +38,19 @@ def test_console_script_installed():
     r = subprocess.run([sys.executable, "-m", "mmfp.cli", "data", "plot", "--task", "zzz", "--out", "x.png"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "unknown task" in r.stderr
+
+
+def test_override_may_set_a_task_block_key_that_default_has():
+    from mmfp.config import apply_override, load_params
+    from mmfp.errors import MMFPError
+    from mmfp.runner import method_config
+
+    params = load_params()
+    apply_override(params, "manifold.waving.latent_dim=6")  # creates the waving block
+    apply_override(params, "methods.mmfp.waving.text_dim=7")  # adds a key to the existing block
+    assert params["manifold"]["waving"] == {"latent_dim": 6}
+    assert method_config(params, "mmfp", "waving").text_dim == 7
+    assert method_config(params, "mmfp", "pouring").text_dim == 3
+    for bad in ("manifold.waving.latent_dims=6", "methods.mmfp.default.gama=1", "nosection.waving.x=1"):
+        with pytest.raises(MMFPError, match="unknown params key"):
+            apply_override(params, bad)

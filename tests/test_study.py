@@ -132,3 +132,13 @@ def test_every_study_prunes_on_a_metric_its_method_logs():
         if name.startswith("test-"):
             continue
         assert defn.prune_monitor in logged[defn.method], name
+
+
+@pytest.mark.parametrize("url,message", [("foo", "is not a database URL"),
+                                         ("postgresql://u@127.0.0.1:1/db", "cannot open storage")])
+def test_bad_storage_url_is_one_line_error(tiny_params, url, message, capsys):
+    from mmfp.cli import main
+
+    assert main(["study", "list", "--storage", url, "--params", str(tiny_params)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
