@@ -398,6 +398,7 @@ def _apply_overrides(path: Path, values: dict) -> None:
 
     y = YAML()
     y.preserve_quotes = True
+    y.width = 4096  # keep each line as written: no re-wrapping of untouched lines
     doc = y.load(path.read_text())
     for dotted, value in values.items():
         node = doc
