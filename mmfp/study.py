@@ -260,19 +260,21 @@ def copy_study(name: str, from_url: str, to_url: str) -> int:
     return len(optuna.load_study(study_name=name, storage=target).trials)
 
 
-def sampler_seed(study_seed: int, n_trials_stored: int, worker_salt: str = "") -> int:
+def sampler_seed(study_seed: int, n_trials_stored: int, worker_salt: str = "", study_name: str = "") -> int:
     """The sampler's seed for a process joining a study.
 
-    A fresh study run by one process is seeded with the study's seed (reproducible). A process that resumes a
-    study, or one of several workers, gets a seed mixed with the number of trials already stored and its
-    worker id: with one fixed seed, every resumed or parallel process would replay the same random start-up
-    trials (seen here: a resumed study re-ran an earlier trial's parameters exactly).
+    A fresh study run by one process is seeded with the study's seed, mixed with the study's name when given,
+    so that studies of one method family on different tasks do not draw the same random start-up trials
+    (reproducible either way). A process that resumes a study, or one of several workers, gets a seed mixed
+    with the number of trials already stored and its worker id: with one fixed seed, every resumed or parallel
+    process would replay the same random start-up trials (seen here: a resumed study re-ran an earlier
+    trial's parameters exactly).
     """
     import zlib
 
     if n_trials_stored == 0 and not worker_salt:
-        return int(study_seed)
-    return zlib.crc32(f"{study_seed}:{n_trials_stored}:{worker_salt}".encode())
+        return zlib.crc32(f"{study_seed}:{study_name}".encode()) if study_name else int(study_seed)
+    return zlib.crc32(f"{study_seed}:{n_trials_stored}:{worker_salt}{study_name}".encode())
 
 
 def open_study(defn: StudyDefinition, storage_url: str, worker_salt: str = ""):
@@ -284,7 +286,7 @@ def open_study(defn: StudyDefinition, storage_url: str, worker_salt: str = ""):
                                     pruner=optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=5), **kwargs)
     else:
         study = optuna.create_study(directions=list(defn.directions), **kwargs)
-    seed = sampler_seed(defn.seed, len(study.trials), worker_salt)
+    seed = sampler_seed(defn.seed, len(study.trials), worker_salt, defn.name)
     study.sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=8)
     return study
 

@@ -35,6 +35,8 @@ def test_definitions_cover_every_task_for_mmfp_and_each_family():
 
 def test_sampler_seed_is_the_studys_when_fresh_and_differs_per_resume_and_worker():
     assert sampler_seed(7, 0) == 7
+    assert sampler_seed(7, 0, study_name="ddpm-toy2d") != sampler_seed(7, 0, study_name="ddpm-waving")
+    assert sampler_seed(7, 0, study_name="ddpm-toy2d") == sampler_seed(7, 0, study_name="ddpm-toy2d")
     seeds = {sampler_seed(7, 0, "a:1"), sampler_seed(7, 0, "a:2"), sampler_seed(7, 3), sampler_seed(7, 4)}
     assert len(seeds) == 4 and sampler_seed(7, 3, "a:1") == sampler_seed(7, 3, "a:1")
 
