@@ -24,10 +24,20 @@ def importance_evaluator():
     from optuna.importance import BaseImportanceEvaluator, FanovaImportanceEvaluator
 
     class MeanFanova(BaseImportanceEvaluator):
+        """Remembers its last answer, so the plot and the JSON of one study fit the forests once."""
+
+        def __init__(self) -> None:
+            self._memo: dict = {}
+
         def evaluate(self, study, params=None, *, target=None):
-            runs = [FanovaImportanceEvaluator(seed=s).evaluate(study, params, target=target) for s in IMPORTANCE_SEEDS]
-            mean = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
-            return dict(sorted(mean.items(), key=lambda kv: -kv[1]))
+            key = (study.study_name, len(study.trials), tuple(params or ()))
+            if target is not None or key not in self._memo:
+                runs = [FanovaImportanceEvaluator(seed=s).evaluate(study, params, target=target) for s in IMPORTANCE_SEEDS]
+                mean = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+                if target is not None:
+                    return dict(sorted(mean.items(), key=lambda kv: -kv[1]))
+                self._memo = {key: dict(sorted(mean.items(), key=lambda kv: -kv[1]))}
+            return dict(self._memo[key])
 
     return MeanFanova()
 
@@ -39,9 +49,10 @@ def plot_study(study, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     n_complete = sum(t.state.name == "COMPLETE" for t in study.trials)
+    evaluator = importance_evaluator()
     plots = [("history", ovm.plot_optimization_history), ("parallel_coordinates", ovm.plot_parallel_coordinate)]
     if n_complete >= 2:
-        plots.append(("importances", lambda st: ovm.plot_param_importances(st, evaluator=importance_evaluator())))
+        plots.append(("importances", lambda st: ovm.plot_param_importances(st, evaluator=evaluator)))
     for name, fn in plots:
         ax = fn(study)
         fig = ax.figure if hasattr(ax, "figure") else ax[0].figure
@@ -50,11 +61,11 @@ def plot_study(study, out_dir: Path) -> list[Path]:
         fig.savefig(p, dpi=110, bbox_inches="tight")
         plt.close(fig)
         written.append(p)
-    written += write_study_tables(study, out_dir)
+    written += write_study_tables(study, out_dir, evaluator)
     return written
 
 
-def write_study_tables(study, out_dir: Path) -> list[Path]:
+def write_study_tables(study, out_dir: Path, evaluator=None) -> list[Path]:
     """``trials.csv`` (one row per trial: number, state, objective value(s), params, worker) and, with two or
     more complete single-objective trials, ``importances.json`` (fANOVA averaged over seeds, as in the plot)."""
     import optuna
@@ -67,7 +78,7 @@ def write_study_tables(study, out_dir: Path) -> list[Path]:
     written = [trials]
     n_complete = sum(t.state.name == "COMPLETE" for t in study.trials)
     if n_complete >= 2 and len(study.directions) == 1:
-        importances = optuna.importance.get_param_importances(study, evaluator=importance_evaluator())
+        importances = optuna.importance.get_param_importances(study, evaluator=evaluator or importance_evaluator())
         p = out_dir / "importances.json"
         p.write_text(json.dumps({"study": study.study_name, "complete_trials": n_complete,
                                  "evaluator": f"fanova, mean over seeds {list(IMPORTANCE_SEEDS)}",
