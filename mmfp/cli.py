@@ -400,13 +400,20 @@ def _apply_overrides(path: Path, values: dict) -> None:
     y.preserve_quotes = True
     y.width = 4096  # keep each line as written: no re-wrapping of untouched lines
     doc = y.load(path.read_text())
+    from ruamel.yaml.comments import CommentedMap, CommentedSeq
+
     for dotted, value in values.items():
         node = doc
         parts = dotted.split(".")
         for part in parts[:-1]:
             if node.get(part) is None:
-                node[part] = {}
+                node[part] = CommentedMap()
             node = node[part]
+            if not node:  # an empty block such as `toy2d: {}` stays one flow-style line
+                node.fa.set_flow_style()
+        if isinstance(value, list):
+            value = CommentedSeq(value)
+            value.fa.set_flow_style()
         node[parts[-1]] = value
     tmp = path.with_suffix(".yaml.tmp")
     with open(tmp, "w") as fh:
