@@ -144,3 +144,22 @@ def test_bad_storage_url_is_one_line_error(tiny_params, url, message, capsys):
     assert main(["study", "list", "--storage", url, "--params", str(tiny_params)]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_apply_overrides_writes_values_and_keeps_the_rest_of_params(tmp_path):
+    import yaml
+
+    from mmfp.cli import _apply_overrides
+
+    text = ("# top comment\nmethods:\n  tcvae:\n    default: {lr: 1.0e-3}\n    toy2d: {}                # four passages\n"
+            "    pouring: {steps: 2000}   # keep me\n  untouched: [1, 2, 3]   # a long line " + "x" * 100 + "\n")
+    path = tmp_path / "params.yaml"
+    path.write_text(text)
+    _apply_overrides(path, {"methods.tcvae.toy2d.encoder_hidden": [256, 128], "methods.tcvae.toy2d.lr": 0.002,
+                            "methods.tcvae.pouring.beta": 0.3})
+    out = path.read_text()
+    assert yaml.safe_load(out)["methods"]["tcvae"] == {"default": {"lr": 1e-3}, "toy2d": {"encoder_hidden": [256, 128], "lr": 0.002},
+                                                      "pouring": {"steps": 2000, "beta": 0.3}}
+    assert "    toy2d: {encoder_hidden: [256, 128], lr: 0.002}" in out  # one flow-style line
+    assert "# top comment" in out and "# keep me" in out and ("x" * 100) in out
+    assert out.splitlines()[-1] == text.splitlines()[-1]  # untouched lines are not re-wrapped
