@@ -51,9 +51,13 @@ def tiny_params_file(tmp_dir, steps: int = 30) -> "Path":
             node["default"].update({"velocity_hidden": [32, 32], "text_hidden": [16], "ode_steps": 4})
         if "encoder_hidden" in node["default"]:
             node["default"].update({"encoder_hidden": [32], "decoder_hidden": [32], "text_hidden": [16]})
-        for block in node.values():  # task blocks may set their own budget
+        for block in node.values():  # task blocks may set their own budget and widths (applied study bests)
             if isinstance(block, dict) and "steps" in block:
                 block["steps"] = steps
+            if isinstance(block, dict) and block is not node["default"]:
+                for key in ("velocity_hidden", "encoder_hidden", "decoder_hidden", "hidden"):
+                    if key in block:
+                        block[key] = [32] * min(len(block[key]), 2)
         for key, small in {"hidden": [32, 32], "diffusion_steps": 10}.items():  # ddpm
             if key in node["default"]:
                 node["default"][key] = small

@@ -1,15 +1,15 @@
 study: mmfp-toy2d
-trial: 6
+trial: 10
 values:
-- 0.7447565742434049
+- 0.7280373074675092
 overrides:
-  manifold.toy2d.latent_dim: 2
-  manifold.toy2d.eta: 6.114056485865799e-06
-  manifold.toy2d.delta: 0.0029846999797850868
-  manifold.toy2d.lr: 0.001986618541763016
+  manifold.toy2d.latent_dim: 4
+  manifold.toy2d.eta: 0.0032824943490706855
+  manifold.toy2d.delta: 0.011951588489314434
+  manifold.toy2d.lr: 0.0018414693515180533
   methods.mmfp.toy2d.text_dim: 2
-  methods.mmfp.toy2d.gamma: 3.264635677523522
-  methods.mmfp.toy2d.lr: 0.0003742998582237652
+  methods.mmfp.toy2d.gamma: 0.25479439006767424
+  methods.mmfp.toy2d.lr: 0.0015419086382781454
   methods.mmfp.toy2d.velocity_hidden:
   - 512
   - 512

@@ -1,11 +1,11 @@
 study: mmp-pouring
-trial: 4
+trial: 12
 values:
-- 0.9934007620464911
+- 0.9882208845159122
 overrides:
-  methods.mmp.pouring.latent_dim: 6
-  methods.mmp.pouring.text_dim: 128
-  methods.mmp.pouring.lr: 0.00034462495812955847
+  methods.mmp.pouring.latent_dim: 5
+  methods.mmp.pouring.text_dim: 32
+  methods.mmp.pouring.lr: 0.0024890351905251357
   methods.mmp.pouring.encoder_hidden:
   - 512
   - 256
@@ -14,4 +14,4 @@ overrides:
   - 128
   - 256
   - 512
-  methods.mmp.pouring.gmm_components: 12
+  methods.mmp.pouring.gmm_components: 9
