@@ -110,8 +110,18 @@ manifold:
     lr: 1.0e-3
     weight_decay: 0.0
   toy2d: {}
-  pouring: {}
-  waving: {}
+  # pouring / waving: the best trials of studies mmfp-pouring / mmfp-waving (`mmfp study best NAME --apply`),
+  # with methods.mmfp.pouring / waving below
+  pouring:
+    latent_dim: 6
+    eta: 0.00019121153371190176
+    delta: 0.0001071478496120077
+    lr: 0.00036858315373745106
+  waving:
+    latent_dim: 6
+    eta: 1.5709267768718984e-06
+    delta: 0.0027017749083230644
+    lr: 0.00031698895085655217
 
 methods:
   mmfp:   # also used by mmfp_noreg, with gamma forced to 0
@@ -139,10 +149,11 @@ methods:
     toy2d: {steps: 12000}
     # 5 midpoint steps on pouring: seed 0 accuracy 99.3/99.8/99.0 %, MMD L3 0.0002, jerk 9.8e-5 (10 steps:
     # 99.25/99.8/99.05 %, 0.0002, 9.4e-5) for 4.7 ms less per 100 samples
-    pouring: {ode_steps: 5}
-    # waving, seed 0, 5 midpoint steps: gamma 1.0 -> both 95.5 %, 0.3 -> 96.6 %, 0.1 -> 97.5 % (robust MMD L3
-    # 0.22 at 0.3 and 0.1): the regulariser traded accuracy for no robustness gain here
-    waving: {steps: 24000, ode_steps: 5, gamma: 0.1}
+    pouring: {ode_steps: 5, text_dim: 7, gamma: 0.5575356601633531, lr: 0.0024828983274506286, velocity_hidden: [128, 128, 128]}
+    # text_dim, gamma, lr, velocity_hidden on pouring and waving: the studies' best trials. Before them, at the
+    # paper's m = p = 3, a waving gamma sweep (seed 0) gave both-accuracy 95.5 % at gamma 1, 96.6 % at 0.3 and
+    # 97.5 % at 0.1; the study's best (m 6, p 8) reaches 99.5 % at gamma 0.59
+    waving: {steps: 24000, ode_steps: 5, gamma: 0.592757920129796, text_dim: 8, lr: 0.0023288991386261845, velocity_hidden: [512, 512, 512]}
   # --- trajectory-space baselines (ddpm, fm, rfm) ---
   ddpm:   # baselines/ddpm.py: DDPM in flat normalised trajectory coordinates (SE(3): local exp coords)
     default:
@@ -163,7 +174,7 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    toy2d: {clip_x0: 4.0}                     # demos' max |x0| = 3.6
+    toy2d: {clip_x0: 4.0, hidden: [512, 512, 512], lr: 0.0025047816768339636, diffusion_steps: 50} # demos' max |x0| = 3.6
     pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6
     waving: {batch_size: 64, steps: 2500, clip_x0: 5.8}   # D = 5040; ~3-4 min on one thread; max |x0| = 5.3
   fm:     # baselines/fm.py: flow matching in flat normalised trajectory coordinates (R^n tasks)
@@ -184,7 +195,7 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    toy2d: {}
+    toy2d: {velocity_hidden: [512, 512, 512, 512], lr: 0.0016329320769357784, ode_steps: 10}
     waving: {batch_size: 64, steps: 2500}     # D = 5040; ~3-4 min on one thread
   rfm:    # baselines/rfm.py: Riemannian flow matching on SE(3)^T (pouring)
     default:
@@ -219,9 +230,14 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
+    # toy2d: not the tcvae-toy2d study's best. Applied at the pipeline's budget, it scored path / passage
+    # 36 / 51 % (3 seeds) against 54 / 98 % untuned: its trials ran 1500 of the 3000 steps, and that short
+    # budget did not rank settings as the full one does (best objective 0.948). Its best was
+    # {latent_dim: 3, text_dim: 128, lr: 1.2e-3, encoder_hidden: [256, 256, 128], decoder_hidden: [128, 256, 256], beta: 8.9e-3}
     toy2d: {}
-    pouring: {batch_size: 32, steps: 2000}   # ~45-65 ms/step on one thread
-    waving: {batch_size: 32, steps: 2000}
+    # pouring / waving: the best trials of studies tcvae-pouring / tcvae-waving (`mmfp study best NAME --apply`)
+    pouring: {batch_size: 32, steps: 2000, latent_dim: 4, text_dim: 32, lr: 0.00031429657773259553, encoder_hidden: [512, 256, 128], decoder_hidden: [128, 256, 512], beta: 0.31467304061660045}
+    waving: {batch_size: 32, steps: 2000, latent_dim: 5, text_dim: 64, lr: 0.0023382678345482836, encoder_hidden: [512, 256, 128], decoder_hidden: [128, 256, 512], beta: 0.7780155576901415}
   mmp:     # conditional-decoder motion manifold + GMM prior fitted after training (Lee et al. 2023)
     default:
       latent_dim: 3
@@ -244,9 +260,11 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    toy2d: {}                # 4 passages
-    pouring: {batch_size: 32, n_mixup: 32, steps: 2000, gmm_components: 10}   # 2 styles x 5 directions
-    waving: {batch_size: 32, n_mixup: 32, steps: 2000, gmm_components: 15}    # 5 directions x 3 styles
+    toy2d: {latent_dim: 4, text_dim: 16, lr: 0.0006078438029433917, encoder_hidden: [512, 256, 128], decoder_hidden: [128, 256, 512], gmm_components: 15}   # study mmp-toy2d's best (untuned: 4 = the 4 passages)
+    # pouring / waving: the best trials of studies mmp-pouring / mmp-waving (untuned: 10 = 2 styles x 5
+    # directions and 15 = 5 directions x 3 styles GMM components)
+    pouring: {batch_size: 32, n_mixup: 32, steps: 2000, gmm_components: 9, latent_dim: 5, text_dim: 32, lr: 0.0024890351905251357, encoder_hidden: [512, 256, 128], decoder_hidden: [128, 256, 512]}
+    waving: {batch_size: 32, n_mixup: 32, steps: 2000, gmm_components: 7, latent_dim: 6, text_dim: 32, lr: 0.0016224004793958457, encoder_hidden: [512, 256, 128], decoder_hidden: [128, 256, 512]}
   mmp_diffusion:   # mmp_diffusion_ve / _vp1 / _vp2: MMFP's manifold + latent diffusion (path fixed by the method)
     default:
       text_dim: 3
