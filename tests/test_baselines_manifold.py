@@ -109,7 +109,7 @@ def test_mmp_gmm_prior_roundtrips_through_checkpoint(tmp_path):
 
     from conftest import tiny_params_file
 
-    tiny = load_params(tiny_params_file(tmp_path, steps=10), overrides=["methods.mmp.default.gmm_components=3"])
+    tiny = load_params(tiny_params_file(tmp_path, steps=10), overrides=["methods.mmp.toy2d.gmm_components=3"])
     encoder = TextEncoder.from_params(tiny)
     data = tasks.load("toy2d", tiny)
     model = fit_method(tiny, "mmp", data, encoder, seed=0, progress=False)
@@ -117,6 +117,7 @@ def test_mmp_gmm_prior_roundtrips_through_checkpoint(tmp_path):
     assert model.gmm_weights.sum().item() == pytest.approx(1.0, abs=1e-5)
     assert not torch.equal(model.gmm_means, torch.zeros_like(model.gmm_means))  # fitted, not the init
     # the fitted prior matches a refit on the demos' codes
+    assert model.config.gmm_components == 3
     w, mu, cov, _ = fit_gmm(model.encode(data.trajectories).detach(), 3, model.config.gmm_iters, model.config.gmm_reg,
                             model.config.gmm_restarts, torch.Generator().manual_seed(model.config.gmm_seed))
     assert torch.allclose(model.gmm_means, mu) and torch.allclose(model.gmm_covs, cov)

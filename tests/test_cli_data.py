@@ -46,11 +46,14 @@ def test_override_may_set_a_task_block_key_that_default_has():
     from mmfp.runner import method_config
 
     params = load_params()
+    params["manifold"].pop("waving", None)  # as in a params.yaml without a waving block
+    params["methods"]["mmfp"]["waving"] = {"steps": 100}
     apply_override(params, "manifold.waving.latent_dim=6")  # creates the waving block
     apply_override(params, "methods.mmfp.waving.text_dim=7")  # adds a key to the existing block
     assert params["manifold"]["waving"] == {"latent_dim": 6}
+    assert params["methods"]["mmfp"]["waving"] == {"steps": 100, "text_dim": 7}
     assert method_config(params, "mmfp", "waving").text_dim == 7
-    assert method_config(params, "mmfp", "pouring").text_dim == 3
+    assert method_config(params, "mmfp", "waving").gamma == params["methods"]["mmfp"]["default"]["gamma"]
     for bad in ("manifold.waving.latent_dims=6", "methods.mmfp.default.gama=1", "nosection.waving.x=1"):
         with pytest.raises(MMFPError, match="unknown params key"):
             apply_override(params, bad)
