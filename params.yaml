@@ -175,6 +175,9 @@ methods:
       lr: 1.0e-3
       weight_decay: 0.0
     toy2d: {clip_x0: 4.0, hidden: [512, 512, 512], lr: 0.0025047816768339636, diffusion_steps: 50} # demos' max |x0| = 3.6
+    # pouring: not the ddpm-pouring study's best ({lr: 2.4e-3, diffusion_steps: 50}, 512 x 3). At the pipeline's
+    # budget it scored style / direction / both 97.1 / 48.6 / 45.8 % (3 seeds, session 5) against the untuned
+    # 100 / 99.9 / 99.8 % (session 2): trials ran 1500 of the 3000 steps, too short to rank settings
     pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6
     waving: {batch_size: 64, steps: 2500, clip_x0: 5.8}   # D = 5040; ~3-4 min on one thread; max |x0| = 5.3
   fm:     # baselines/fm.py: flow matching in flat normalised trajectory coordinates (R^n tasks)

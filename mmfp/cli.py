@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("report", help="build result tables from metrics JSON files or from MLflow")
     rep.add_argument("--task", required=True, action="append", help="repeatable")
-    rep.add_argument("--metrics-dir", default="metrics", help="folder of <task>/<method>/seed<S>.json files")
+    rep.add_argument("--metrics-dir", default="metrics", help="folder of <task>/<method>/seed<S>.json files (the seeds of params.yaml `seeds`)")
     rep.add_argument("--from-mlflow", action="store_true", help="read the newest evaluate runs from MLflow instead")
     rep.add_argument("--out", default="reports/tables")
     rep.add_argument("--readme", default=None, help="also replace the <!-- table:TASK --> block of this file")
@@ -204,7 +204,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
         if args.from_mlflow:
             df = collect_from_mlflow(params, task)
         else:
-            files = sorted((Path(args.metrics_dir) / task).glob("*/seed*.json"))
+            # only the pipeline's seeds: files of other seeds (an earlier params.yaml) must not mix in
+            seeds = {f"seed{int(s)}.json" for s in params["seeds"]}
+            files = sorted(f for f in (Path(args.metrics_dir) / task).glob("*/seed*.json") if f.name in seeds)
             if not files:
                 raise MMFPError(f"no metrics files under {Path(args.metrics_dir) / task}; run `dvc repro` or `mmfp evaluate --out`")
             df = collect_from_files(files)

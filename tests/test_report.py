@@ -91,3 +91,17 @@ def test_keep_previous_carries_missing_methods_marked(metrics_dir, tmp_path, tin
     assert next(l for l in md.splitlines() if l.startswith("| MMP †")) and "† not rebuilt" in md
     assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out)]) == 0
     assert list(pd.read_csv(out / "pouring.csv").method.unique()) == ["mmfp"]  # without the flag: only what is here
+
+
+def test_report_reads_only_the_pipelines_seeds(metrics_dir, tmp_path):
+    out = tmp_path / "tables"
+    stale = metrics_dir / "pouring" / "mmfp" / "seed7.json"  # e.g. left by an earlier params.yaml
+    stale.write_text(json.dumps(_blob("mmfp", 7, 5.0)))
+    args = ["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out)]
+    assert main(args + ["--set", "seeds=[0, 1]"]) == 0
+    csv = pd.read_csv(out / "pouring.csv")
+    row = csv[(csv.method == "mmfp") & (csv.metric == "mmd") & (csv.column == "level 3")].iloc[0]
+    assert row["n_seeds"] == 2 and row["mean"] == pytest.approx(0.31)
+    assert main(args + ["--set", "seeds=[0]"]) == 0
+    csv = pd.read_csv(out / "pouring.csv")
+    assert set(csv[csv.method == "mmfp"]["n_seeds"]) == {1}
