@@ -31,13 +31,14 @@ def importance_evaluator():
 
         def evaluate(self, study, params=None, *, target=None):
             key = (study.study_name, len(study.trials), tuple(params or ()))
-            if target is not None or key not in self._memo:
-                runs = [FanovaImportanceEvaluator(seed=s).evaluate(study, params, target=target) for s in IMPORTANCE_SEEDS]
-                mean = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
-                if target is not None:
-                    return dict(sorted(mean.items(), key=lambda kv: -kv[1]))
-                self._memo = {key: dict(sorted(mean.items(), key=lambda kv: -kv[1]))}
-            return dict(self._memo[key])
+            if target is None and key in self._memo:
+                return dict(self._memo[key])
+            runs = [FanovaImportanceEvaluator(seed=s).evaluate(study, params, target=target) for s in IMPORTANCE_SEEDS]
+            mean = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+            result = dict(sorted(mean.items(), key=lambda kv: -kv[1]))
+            if target is None:
+                self._memo = {key: result}
+            return dict(result)
 
     return MeanFanova()
 
