@@ -2,7 +2,10 @@
 ``task, method, seed, stage, git_commit, params_hash, dvc_stage``.
 
 Default store: ``sqlite:///<repo>/mlflow.db`` (what ``mlflow ui`` run from the repo root finds); the
-artifact root of each experiment is fixed at creation to ``<repo>/mlartifacts/<task>``.
+artifact root of each experiment is fixed at creation to ``<repo>/mlartifacts/<task>``: a relative
+``mlflow.artifact_root`` resolves beside a local sqlite store (so a process run from another folder, e.g. a git
+worktree pointed at the repo's store through ``$MLFLOW_TRACKING_URI``, still puts its artifacts beside the
+store), else against the params folder.
 """
 
 from __future__ import annotations
@@ -30,9 +33,16 @@ def tracking_uri(params: dict[str, Any]) -> str:
 
 
 def artifact_root(params: dict[str, Any]) -> Path:
-    root = params.get("mlflow", {}).get("artifact_root", "mlartifacts")
-    p = Path(root)
-    return p if p.is_absolute() else (Path(params.get("_params_dir", ".")) / p).resolve()
+    """Folder holding the experiments' artifact roots. A relative ``mlflow.artifact_root`` sits beside the
+    sqlite file when the store is one (``sqlite:////abs/mlflow.db`` -> ``/abs/mlartifacts``), else in the params
+    folder."""
+    root = Path(params.get("mlflow", {}).get("artifact_root", "mlartifacts"))
+    if root.is_absolute():
+        return root
+    uri = tracking_uri(params)
+    if uri.startswith("sqlite:///"):
+        return (Path(uri[len("sqlite:///") :]).parent / root).resolve()
+    return (Path(params.get("_params_dir", ".")) / root).resolve()
 
 
 def setup(params: dict[str, Any]):

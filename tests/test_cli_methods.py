@@ -103,3 +103,19 @@ def test_texts_file_unknown_attribute_value(trained, capsys, tmp_path):
     bad.write_text(json.dumps([{"text": "go", "colour": "red"}]))
     rc, _, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", str(params), "--texts", str(bad))
     assert rc == 2 and "unknown attribute 'colour'" in err
+
+
+def test_artifacts_sit_beside_the_sqlite_store(tmp_path, monkeypatch):
+    """A process whose params folder differs from the store's (a git worktree sharing the repo's mlflow.db
+    through $MLFLOW_TRACKING_URI) must not create experiments whose artifacts live in its own folder."""
+    from mmfp import tracking
+
+    store = tmp_path / "repo" / "mlflow.db"
+    params = {"_params_dir": str(tmp_path / "worktree"), "mlflow": {"artifact_root": "mlartifacts"}}
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{store}")
+    assert tracking.artifact_root(params) == tmp_path / "repo" / "mlartifacts"
+    monkeypatch.delenv("MLFLOW_TRACKING_URI")
+    params["mlflow"]["tracking_uri"] = "sqlite:///mlflow.db"  # relative: resolved against the params folder
+    assert tracking.artifact_root(params) == tmp_path / "worktree" / "mlartifacts"
+    params["mlflow"]["artifact_root"] = str(tmp_path / "elsewhere")
+    assert tracking.artifact_root(params) == tmp_path / "elsewhere"
