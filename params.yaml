@@ -179,6 +179,7 @@ methods:
     # budget it scored style / direction / both 97.1 / 48.6 / 45.8 % (3 seeds, session 5) against the untuned
     # 100 / 99.9 / 99.8 % (session 2): trials ran 1500 of the 3000 steps, too short to rank settings
     pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6
+    # waving: the ddpm-waving study's best trial (30 trials at this 2500-step budget): both-accuracy 76.5 -> 91.1 %
     waving: {batch_size: 64, steps: 2500, clip_x0: 5.8, hidden: [512, 512, 512, 512], lr: 0.002124126377278103, diffusion_steps: 100} # D = 5040; ~3-4 min on one thread; max |x0| = 5.3
   fm:     # baselines/fm.py: flow matching in flat normalised trajectory coordinates (R^n tasks)
     default:
@@ -199,6 +200,7 @@ methods:
       lr: 1.0e-3
       weight_decay: 0.0
     toy2d: {velocity_hidden: [512, 512, 512, 512], lr: 0.0016329320769357784, ode_steps: 10}
+    # waving: the fm-waving study's best trial (30 trials at this 2500-step budget): both-accuracy 38.0 -> 43.5 %
     waving: {batch_size: 64, steps: 2500, velocity_hidden: [256, 256, 256, 256], lr: 0.0018966329127858568, ode_steps: 20} # D = 5040; ~3-4 min on one thread
   rfm:    # baselines/rfm.py: Riemannian flow matching on SE(3)^T (pouring)
     default:
