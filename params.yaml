@@ -179,7 +179,7 @@ methods:
     # budget it scored style / direction / both 97.1 / 48.6 / 45.8 % (3 seeds, session 5) against the untuned
     # 100 / 99.9 / 99.8 % (session 2): trials ran 1500 of the 3000 steps, too short to rank settings
     pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6
-    # waving: the ddpm-waving study's best trial (30 trials at this 2500-step budget): both-accuracy 76.5 -> 91.1 %
+    # waving: the ddpm-waving study's best trial (30 trials at this 2500-step budget): both-accuracy 76.5 -> 91.0 %
     waving: {batch_size: 64, steps: 2500, clip_x0: 5.8, hidden: [512, 512, 512, 512], lr: 0.002124126377278103, diffusion_steps: 100} # D = 5040; ~3-4 min on one thread; max |x0| = 5.3
   fm:     # baselines/fm.py: flow matching in flat normalised trajectory coordinates (R^n tasks)
     default:
@@ -219,7 +219,8 @@ methods:
       steps_per_epoch: 100
       lr: 1.0e-3
       weight_decay: 0.0
-    pouring: {batch_size: 64}   # D = 2880; the SO(3) exp/log per step make it ~2x DDPM's step
+    # pouring: the rfm-pouring study's best trial (30 trials at this 2000-step budget)
+    pouring: {batch_size: 64, velocity_hidden: [512, 512], lr: 0.0010582864425526274, ode_steps: 40} # D = 2880; the SO(3) exp/log per step make it ~2x DDPM's step
   # --- end trajectory-space baselines ---
   # --- manifold baselines (tcvae, mmp, mmp_diffusion_*) ---
   tcvae:   # task-conditioned VAE (Noseworthy et al. 2019); beta relative to the data variance
