@@ -146,6 +146,9 @@ methods:
       weight_decay: 0.0
     # more steps where the latent targets are more scattered (seed 0: toy2d path valid 98.0 % at 8000
     # steps -> 99.4 % at 12000; waving style accuracy 84.6 % at 8000 -> 93.6 % at 16000)
+    # toy2d: not the mmfp-toy2d study's best (m 4, p 2, 512-wide, gamma 0.25; trials at a quarter of the steps).
+    # At the full budget (3 seeds, session 6) it scored path valid 98.5 % (seed 0: 95.8 %) against 99.4 %,
+    # MMD L1 0.0041 against 0.0025 and jerk 1.2e-4 against 2.7e-6, so toy2d keeps these settings
     toy2d: {steps: 12000}
     # 5 midpoint steps on pouring: seed 0 accuracy 99.3/99.8/99.0 %, MMD L3 0.0002, jerk 9.8e-5 (10 steps:
     # 99.25/99.8/99.05 %, 0.0002, 9.4e-5) for 4.7 ms less per 100 samples
