@@ -1,11 +1,11 @@
 """DDPM baseline (Ho et al. 2020), trained directly in the (normalised, flat) trajectory space.
 
 x_0 is a whole trajectory as one vector of D = T * step_dim numbers given by
-:class:`mmfp.representation.TrajectoryCoordinates` (R^n: per-step mean removed, one scale; SE(3):
+:class:`mmfp.core.representation.TrajectoryCoordinates` (R^n: per-step mean removed, one scale; SE(3):
 exponential coordinates of SO(3) and positions around a per-step reference pose, which is the
 "DDPM in local coordinates" of the paper; decoded rotations are valid by construction), with each
 per-step coordinate optionally standardised to unit RMS (``standardize``, see
-:class:`baselines._trajectory_common.FlatCoordinates`).
+:class:`mmfp.methods.trajectory_space.FlatCoordinates`).
 
 Forward process q(x_t | x_0) = N(sqrt(abar_t) x_0, (1 - abar_t) I), t = 0..K-1 (0-indexed: abar_t =
 prod_{k <= t} (1 - beta_k)). A text-conditioned fully connected ELU net eps(x_t, t, c) is trained with
@@ -26,7 +26,7 @@ from typing import Any, Sequence
 
 import torch
 
-from baselines._trajectory_common import (
+from mmfp.methods.trajectory_space import (
     FlatCoordinates,
     FlatDataCache,
     TextConditionedField,
@@ -35,7 +35,7 @@ from baselines._trajectory_common import (
     repeated_text_vectors,
 )
 from mmfp.errors import MMFPError
-from mmfp.interface import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
 
 SCHEDULES = ("linear", "cosine")
 VARIANCES = ("posterior", "beta")

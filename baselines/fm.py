@@ -1,10 +1,10 @@
 """Flow matching baseline (Lipman et al. 2022), trained directly in the (normalised, flat) trajectory space.
 
-x_1 is a whole trajectory as one vector of D = T * n numbers (:class:`mmfp.representation.TrajectoryCoordinates`,
+x_1 is a whole trajectory as one vector of D = T * n numbers (:class:`mmfp.core.representation.TrajectoryCoordinates`,
 R^n tasks only; each joint optionally standardised, ``standardize``), x_0 ~ N(0, I), conditional OT path x_s = (1 - s) x_0 + s x_1 with target velocity
-x_1 - x_0 (:func:`mmfp.flow.straight_path`); a text-conditioned fully connected ELU net v(x_s, s, c) is
+x_1 - x_0 (:func:`mmfp.methods.solvers.straight_path`); a text-conditioned fully connected ELU net v(x_s, s, c) is
 trained with |v - (x_1 - x_0)|^2 (mean over coordinates). Sampling integrates dx/ds = v from s = 0 to 1
-with :func:`mmfp.flow.integrate`.
+with :func:`mmfp.methods.solvers.integrate`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any, Sequence
 
 import torch
 
-from baselines._trajectory_common import (
+from mmfp.methods.trajectory_space import (
     FlatCoordinates,
     FlatDataCache,
     TextConditionedField,
@@ -23,8 +23,8 @@ from baselines._trajectory_common import (
     repeated_text_vectors,
 )
 from mmfp.errors import MMFPError
-from mmfp.flow import SOLVERS, integrate, straight_path
-from mmfp.interface import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.methods.solvers import SOLVERS, integrate, straight_path
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
 
 
 @dataclass

@@ -16,8 +16,8 @@ for VP-2 it does NOT: the path's marginal at s = 0 is N(0.61 z1, 0.63 I), which 
 so the ODE starts from a distribution the field was never trained to transport — the reason VP-2
 behaves differently (better spread at level 1, worse precision at level 2 in the paper).
 
-Everything else is MMFP's latent stage: text embedding h (mmfp.latent_flow.TextEmbedding), velocity
-network v (mmfp.nets.TimeConditionedMLP), the paraphrase term gamma, solver and step budget. The path
+Everything else is MMFP's latent stage: text embedding h (mmfp.methods.latent_flow.TextEmbedding), velocity
+network v (mmfp.core.nets.TimeConditionedMLP), the paraphrase term gamma, solver and step budget. The path
 kind is fixed by the registered class (mmp_diffusion_ve, mmp_diffusion_vp1, mmp_diffusion_vp2), which
 share the params section ``methods.mmp_diffusion``.
 """
@@ -29,11 +29,11 @@ from dataclasses import dataclass
 import torch
 
 from mmfp.errors import MMFPError
-from mmfp.flow import integrate
-from mmfp.interface import TaskSpec, register
-from mmfp.latent_flow import LatentFlow, LatentFlowConfig
-from mmfp.manifold import MotionManifold
-from mmfp.primitive import MMFP
+from mmfp.methods.solvers import integrate
+from mmfp.methods.base import TaskSpec, register
+from mmfp.methods.latent_flow import LatentFlow, LatentFlowConfig
+from mmfp.methods.manifold import MotionManifold
+from mmfp.methods.mmfp import MMFP
 
 
 # ---- the paths: pure functions of s ------------------------------------------------------------

@@ -20,13 +20,13 @@ from typing import Any, Sequence
 
 import torch
 
-from baselines._manifold_common import ConditionalDecoder, distinct_embeddings, fit_gmm, sample_gmm, sample_pairs
+from mmfp.methods.conditional_decoder import ConditionalDecoder, distinct_embeddings, fit_gmm, sample_gmm, sample_pairs
 from mmfp.errors import MMFPError
-from mmfp.geometry import smoothness_energy, trajectory_distance_sq
-from mmfp.interface import MethodConfig, MotionMethod, TaskSpec, register
-from mmfp.latent_flow import TextEmbedding
-from mmfp.nets import mlp
-from mmfp.representation import TrajectoryCoordinates
+from mmfp.core.geometry import smoothness_energy, trajectory_distance_sq
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.methods.latent_flow import TextEmbedding
+from mmfp.core.nets import mlp
+from mmfp.core.representation import TrajectoryCoordinates
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Riemannian flow matching baseline (Chen & Lipman 2023) on SE(3)^T = (SO(3) x R^3)^T.
 
 Base distribution (x_0): a wrapped Gaussian in the local coordinates of
-:class:`mmfp.representation.TrajectoryCoordinates` around the demos' per-step reference poses
+:class:`mmfp.core.representation.TrajectoryCoordinates` around the demos' per-step reference poses
 (R_ref_t, p_ref_t): x_0 = from_flat(base_std * eps), eps ~ N(0, I_{6T}), i.e. per step and axis
 R_0 = R_ref_t exp(sigma_rot * eps_rot), p_0 = p_ref_t + sigma_pos * eps_pos, with sigma the demos' RMS
 deviation from the reference of that coordinate (``standardize: true``; ``false``: one scale, the RMS
@@ -26,10 +26,10 @@ from typing import Any, Sequence
 
 import torch
 
-from baselines._trajectory_common import FlatCoordinates, TextConditionedField, check_net_sizes, pick_pairs, repeated_text_vectors
+from mmfp.methods.trajectory_space import FlatCoordinates, TextConditionedField, check_net_sizes, pick_pairs, repeated_text_vectors
 from mmfp.errors import MMFPError
-from mmfp.geometry import so3_exp, so3_log
-from mmfp.interface import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.core.geometry import so3_exp, so3_log
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
 
 RFM_SOLVERS = ("euler", "midpoint")
 

@@ -35,7 +35,7 @@ def main() -> None:
     from pathlib import Path
 
     from mmfp.config import load_params
-    from mmfp.runner import load_model
+    from mmfp.pipeline.runner import load_model
 
     params = load_params()
     model, run_id = load_model(params, args.task, args.method, args.run, Path(args.checkpoint) if args.checkpoint else None)
@@ -43,7 +43,7 @@ def main() -> None:
     encoder.cache_dir = None  # a new text: nothing cached on disk
     model.sample(["warm up the encoder and the networks"], args.n)  # load weights, allocate
 
-    from mmfp.fast_sampling import FastSampler
+    from mmfp.methods.fast_sampling import FastSampler
 
     fast_paths = {f"fast {dtype}": FastSampler(model, dtype) for dtype in ("float32", "bfloat16")}
     for sampler in fast_paths.values():
@@ -64,7 +64,7 @@ def main() -> None:
         return t1 - t0, t2 - t1, t3 - t2
 
     def fast_path(fast: FastSampler, text: str, g: torch.Generator) -> tuple[float, float, float]:
-        """mmfp.fast_sampling.FastSampler (what `mmfp sample` uses, text transformer in params' sampling.text_dtype)."""
+        """mmfp.methods.fast_sampling.FastSampler (what `mmfp sample` uses, text transformer in params' sampling.text_dtype)."""
         t0 = time.perf_counter()
         c = fast.text_vector(text)
         t1 = time.perf_counter()

@@ -18,7 +18,7 @@ from datetime import datetime, timezone
 
 
 def main() -> None:
-    from mmfp import tracking
+    from mmfp.pipeline import tracking
     from mmfp.config import load_params
 
     ap = argparse.ArgumentParser()

@@ -157,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_train_manifold(args: argparse.Namespace) -> int:
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.runner import get_or_train_manifold
+    from mmfp.pipeline.runner import get_or_train_manifold
 
     params = load_params(args.params, args.overrides)
     _threads(params)
@@ -174,7 +174,7 @@ def _cmd_train_manifold(args: argparse.Namespace) -> int:
 def _cmd_embed(args: argparse.Namespace) -> int:
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.text import TextEncoder
+    from mmfp.text.encoder import TextEncoder
 
     params = load_params(args.params, args.overrides)
     data = tasks.load(tasks.check_task_name(args.task), params)
@@ -196,7 +196,7 @@ def _cmd_embed(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.report import carry_over, collect_from_files, collect_from_mlflow, summarise, write_tables
+    from mmfp.reporting.tables import carry_over, collect_from_files, collect_from_mlflow, summarise, write_tables
 
     params = load_params(args.params, args.overrides)
     for task in args.task:
@@ -220,7 +220,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         for p in paths:
             print(f"wrote {p}")
         if args.readme:
-            from mmfp.report import update_readme
+            from mmfp.reporting.tables import update_readme
 
             update_readme(Path(args.readme), task, paths[1].read_text())
             print(f"updated the {task} table in {args.readme}")
@@ -229,7 +229,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_classifier(args: argparse.Namespace) -> int:
     from mmfp import tasks
-    from mmfp.classifiers import ClassifierConfig, load_or_train
+    from mmfp.evaluation.classifiers import ClassifierConfig, load_or_train
     from mmfp.config import load_params, resolve_path
 
     params = load_params(args.params, args.overrides)
@@ -251,9 +251,9 @@ def _cmd_classifier(args: argparse.Namespace) -> int:
 def _cmd_figures(args: argparse.Namespace) -> int:
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.figures import plot_comparison, plot_flow_evolution, plot_latent_codes, plot_latent_samples, representative_texts
-    from mmfp.interface import load_checkpoint
-    from mmfp.text import TextEncoder
+    from mmfp.reporting.figures import plot_comparison, plot_flow_evolution, plot_latent_codes, plot_latent_samples, representative_texts
+    from mmfp.methods.base import load_checkpoint
+    from mmfp.text.encoder import TextEncoder
 
     params = load_params(args.params, args.overrides)
     _threads(params)
@@ -297,7 +297,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     import subprocess
 
     from mmfp.config import load_params
-    from mmfp.study import get_study, open_study, optimize, parent_run, study_names, trial_params
+    from mmfp.tuning.study import get_study, open_study, optimize, parent_run, study_names, trial_params
 
     overrides = getattr(args, "overrides", [])
     trial_command = args.study_command in ("launch", "worker")
@@ -310,7 +310,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if c == "list":
         import optuna
 
-        from mmfp.study import storage_for
+        from mmfp.tuning.study import storage_for
 
         for summary in optuna.get_all_study_summaries(storage=storage_for(storage)):
             best = summary.best_trial.value if summary.best_trial is not None else None
@@ -341,7 +341,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
                 raise MMFPError(f"a study worker failed (exit codes {codes})")
             study = open_study(defn, storage)
         else:
-            from mmfp.study import worker_id
+            from mmfp.tuning.study import worker_id
 
             study = optimize(defn, params, storage, args.n_trials, args.timeout, args.parent_run,
                              worker_salt=worker_id() if c == "worker" else "")
@@ -349,7 +349,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         print(json.dumps({"study": defn.name, "trials": len(states), **{s: states.count(s) for s in sorted(set(states))}}))
         return 0
     if c == "copy":
-        from mmfp.study import copy_study
+        from mmfp.tuning.study import copy_study
 
         n = copy_study(defn.name, storage, args.to)
         print(f"copied study {defn.name} ({n} trials) to {args.to}")
@@ -359,7 +359,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
     if not complete:
         raise MMFPError(f"study {defn.name} has no completed trial yet; run `mmfp study launch {defn.name}`")
     if c == "best":
-        from mmfp.study import trial_params  # noqa: F401  (same override semantics as the trials)
+        from mmfp.tuning.study import trial_params  # noqa: F401  (same override semantics as the trials)
 
         best = study.best_trials[0] if len(defn.directions) > 1 else study.best_trial
         values = defn.suggest(_FixedTrial(best.params))
@@ -375,7 +375,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
             _apply_overrides(Path(params["_params_dir"]) / "params.yaml", values)
             print("applied to params.yaml (the pipeline reruns the affected stages)")
         return 0
-    from mmfp.study_plots import plot_study
+    from mmfp.tuning.plots import plot_study
 
     for p in plot_study(study, Path(args.out) / defn.name):
         print(f"wrote {p}")
@@ -445,7 +445,7 @@ def _cmd_quick_profile(args: argparse.Namespace) -> int:
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
-    from mmfp.interface import get_method, method_names
+    from mmfp.methods.base import get_method, method_names
 
     for name in method_names():
         cls = get_method(name)
@@ -455,7 +455,7 @@ def _cmd_methods(args: argparse.Namespace) -> int:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from mmfp.config import load_params
-    from mmfp.runner import check_supported, train_method
+    from mmfp.pipeline.runner import check_supported, train_method
 
     params = load_params(args.params, args.overrides)
     _threads(params)
@@ -492,8 +492,8 @@ def _cmd_sample(args: argparse.Namespace) -> int:
 
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.runner import load_model
-    from mmfp.text import check_text
+    from mmfp.pipeline.runner import load_model
+    from mmfp.text.encoder import check_text
 
     check_text(args.text)
     if args.n < 1:
@@ -504,8 +504,8 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     _threads(params)
     model, run_id = load_model(params, tasks.check_task_name(args.task), args.method, args.run,
                                Path(args.checkpoint) if args.checkpoint else None)
-    from mmfp.fast_sampling import FastSampler
-    from mmfp.primitive import MMFP
+    from mmfp.methods.fast_sampling import FastSampler
+    from mmfp.methods.mmfp import MMFP
 
     text_dtype = str(params.get("sampling", {}).get("text_dtype", "float32"))
     sampler = FastSampler(model, text_dtype) if isinstance(model, MMFP) else model  # fewer ops (see the module)
@@ -517,7 +517,7 @@ def _cmd_sample(args: argparse.Namespace) -> int:
         tmp.replace(out)
         print(f"wrote {out} ({tuple(x.shape)})")
     if plot is not None:
-        from mmfp.figures import plot_samples
+        from mmfp.reporting.figures import plot_samples
 
         data = tasks.load(args.task, params)
         plot_samples(data, [args.text], x[None], plot, n_show=min(args.n, 30), title=f"{args.method} (run {run_id[:8]})")
@@ -530,13 +530,13 @@ def _cmd_sample(args: argparse.Namespace) -> int:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.evaluate import evaluate, texts_from_file
-    from mmfp.runner import load_model
+    from mmfp.evaluation.protocol import evaluate, texts_from_file
+    from mmfp.pipeline.runner import load_model
 
     params = load_params(args.params, args.overrides)
     _threads(params)
     task = tasks.check_task_name(args.task)
-    from mmfp.runner import check_supported
+    from mmfp.pipeline.runner import check_supported
 
     check_supported(args.method, task)
     out = _check_out(args.out, ".json", "--out", create_parent=True)
@@ -547,12 +547,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     run_id = run_id or model.meta.get("run_id", "")
     seed = model.meta.get("seed")
     if seed is None and run_id:
-        from mmfp import tracking
+        from mmfp.pipeline import tracking
 
         seed = int(tracking.get_run(params, run_id).data.tags.get("seed", 0))
     blob = {"task": task, "method": args.method, "seed": int(seed or 0), "run_id": run_id, **result.to_json()}
     if not args.no_mlflow and run_id:
-        from mmfp.report_mlflow import log_evaluation
+        from mmfp.pipeline.evaluation_runs import log_evaluation
 
         log_evaluation(params, task, args.method, run_id, blob)
     text = json.dumps(blob, indent=1)
@@ -583,7 +583,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
         return 0
 
     from mmfp import tasks
-    from mmfp.plots import plot_demonstrations
+    from mmfp.core.plotting import plot_demonstrations
 
     data = tasks.load(tasks.check_task_name(args.task), params)
     if args.data_command == "plot":
@@ -593,7 +593,7 @@ def _cmd_data(args: argparse.Namespace) -> int:
         plot_demonstrations(data, out)
         print(f"wrote {out}")
         return 0
-    from mmfp.datasets import write_task_folder
+    from mmfp.tasks.export import write_task_folder
 
     out_dir = write_task_folder(data, Path(args.out))
     print(f"wrote {out_dir}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mmfp.study import StudyDefinition, register_study
+from mmfp.tuning.study import StudyDefinition, register_study
 
 # Low-fidelity trials (multi-fidelity tuning): about a third of the pipeline's manifold and flow steps, so
 # that 30 trials fit in under an hour per task on two cores (toy2d ~1 min, pouring/waving ~1.5 min a trial).

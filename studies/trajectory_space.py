@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mmfp.study import StudyDefinition, register_study
+from mmfp.tuning.study import StudyDefinition, register_study
 
 TASKS = {"ddpm": ("toy2d", "pouring", "waving"), "fm": ("toy2d", "waving"), "rfm": ("pouring",)}
 

@@ -83,6 +83,6 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def encoder(tiny):
-    from mmfp.text import TextEncoder
+    from mmfp.text.encoder import TextEncoder
 
     return TextEncoder.from_params(tiny)

@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from baselines._manifold_common import fit_gmm, gaussian_kl, sample_gmm
+from mmfp.methods.conditional_decoder import fit_gmm, gaussian_kl, sample_gmm
 from baselines.latent_diffusion import PATHS, GaussianPath, make_path
 from mmfp.errors import MMFPError
 
@@ -103,9 +103,9 @@ def test_gmm_recovers_separated_clusters():
 def test_mmp_gmm_prior_roundtrips_through_checkpoint(tmp_path):
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.interface import load_checkpoint
-    from mmfp.runner import fit_method
-    from mmfp.text import TextEncoder
+    from mmfp.methods.base import load_checkpoint
+    from mmfp.pipeline.runner import fit_method
+    from mmfp.text.encoder import TextEncoder
 
     from conftest import tiny_params_file
 
@@ -145,8 +145,8 @@ def test_configs_validate():
 
 
 def test_diffusion_variants_share_section_and_fix_path():
-    from mmfp.interface import get_method
-    from mmfp.runner import params_key
+    from mmfp.methods.base import get_method
+    from mmfp.pipeline.runner import params_key
 
     kinds = {}
     for name in ("mmp_diffusion_ve", "mmp_diffusion_vp1", "mmp_diffusion_vp2"):

@@ -13,8 +13,8 @@ from baselines.ddpm import DDPM, DDPMConfig, beta_schedule, posterior_mean, pred
 from baselines.fm import FlowMatching, FMConfig
 from baselines.rfm import RFMConfig, RiemannianFlowMatching, poses, se3_geodesic, se3_step
 from mmfp.errors import MMFPError
-from mmfp.geometry import hat, so3_log
-from mmfp.interface import TaskSpec
+from mmfp.core.geometry import hat, so3_log
+from mmfp.methods.base import TaskSpec
 
 
 class FakeEncoder:

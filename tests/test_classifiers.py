@@ -6,7 +6,7 @@ import copy
 
 import torch
 
-from mmfp.classifiers import ClassifierConfig, load_or_train, time_warp
+from mmfp.evaluation.classifiers import ClassifierConfig, load_or_train, time_warp
 
 
 def test_time_warp_keeps_ends_and_shape():
@@ -32,7 +32,7 @@ def test_cache_is_reused_only_for_same_config_and_data(pouring, tmp_path):
 
 
 def test_initial_weights_come_from_the_config_seed_not_the_global_rng(pouring):
-    from mmfp.classifiers import AttributeClassifier
+    from mmfp.evaluation.classifiers import AttributeClassifier
 
     def build(global_seed: int, seed: int = 0):
         torch.manual_seed(global_seed)  # as if the process had drawn other random numbers before

@@ -43,7 +43,7 @@ def test_console_script_installed():
 def test_override_may_set_a_task_block_key_that_default_has():
     from mmfp.config import apply_override, load_params
     from mmfp.errors import MMFPError
-    from mmfp.runner import method_config
+    from mmfp.pipeline.runner import method_config
 
     params = load_params()
     params["manifold"].pop("waving", None)  # as in a params.yaml without a waving block

@@ -31,7 +31,7 @@ def test_train_sample_evaluate(trained, capsys, tmp_path):
     assert rc == 0, err
     import mlflow
 
-    from mmfp import tracking
+    from mmfp.pipeline import tracking
     from mmfp.config import load_params
 
     p = load_params(params)
@@ -108,7 +108,7 @@ def test_texts_file_unknown_attribute_value(trained, capsys, tmp_path):
 def test_artifacts_sit_beside_the_sqlite_store(tmp_path, monkeypatch):
     """A process whose params folder differs from the store's (a git worktree sharing the repo's mlflow.db
     through $MLFLOW_TRACKING_URI) must not create experiments whose artifacts live in its own folder."""
-    from mmfp import tracking
+    from mmfp.pipeline import tracking
 
     store = tmp_path / "repo" / "mlflow.db"
     params = {"_params_dir": str(tmp_path / "worktree"), "mlflow": {"artifact_root": "mlartifacts"}}

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from mmfp import tasks
-from mmfp.fast_sampling import FastSampler, so3_exp_elementwise
-from mmfp.geometry import so3_exp
-from mmfp.runner import fit_manifold, fit_method
+from mmfp.methods.fast_sampling import FastSampler, so3_exp_elementwise
+from mmfp.core.geometry import so3_exp
+from mmfp.pipeline.runner import fit_manifold, fit_method
 
 
 

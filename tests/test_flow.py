@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from mmfp.flow import integrate, straight_path
+from mmfp.methods.solvers import integrate, straight_path
 
 
 def test_straight_path_ends_and_velocity():

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 import torch
 
-from mmfp.geometry import (
+from mmfp.core.geometry import (
     gram_schmidt,
     mean_squared_jerk,
     project_to_so3,
@@ -17,7 +17,7 @@ from mmfp.geometry import (
     so3_log,
     trajectory_distance_sq,
 )
-from mmfp.representation import TrajectoryCoordinates
+from mmfp.core.representation import TrajectoryCoordinates
 
 
 def test_exp_matches_pinocchio():

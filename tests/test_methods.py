@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from mmfp import tasks
-from mmfp.interface import get_method, load_checkpoint, method_names
-from mmfp.runner import fit_manifold, fit_method, method_config
-from mmfp.text import TextEncoder
+from mmfp.methods.base import get_method, load_checkpoint, method_names
+from mmfp.pipeline.runner import fit_manifold, fit_method, method_config
+from mmfp.text.encoder import TextEncoder
 
 CASES = [(m, t) for m in method_names() for t in get_method(m).tasks]
 
@@ -67,7 +67,7 @@ def test_noreg_forces_gamma_zero(tiny, encoder):
 
 def test_bad_config_key_is_named(tiny):
     from mmfp.errors import MMFPError
-    from mmfp.latent_flow import LatentFlowConfig
+    from mmfp.methods.latent_flow import LatentFlowConfig
 
     with pytest.raises(MMFPError, match="unknown params keys \\['gama'\\]"):
         LatentFlowConfig.from_dict({"gama": 1.0})

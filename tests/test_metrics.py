@@ -7,8 +7,8 @@ import math
 import pytest
 import torch
 
-from mmfp.geometry import so3_exp
-from mmfp.metrics import bandwidth, mmd2, pairwise_distance_sq
+from mmfp.core.geometry import so3_exp
+from mmfp.evaluation.metrics import bandwidth, mmd2, pairwise_distance_sq
 
 
 def test_identical_sets_give_zero():
@@ -58,7 +58,7 @@ def test_mmd_grows_with_shift():
 
 
 def test_fast_se3_pairwise_matches_direct_formula(pouring):
-    from mmfp.geometry import trajectory_distance_sq
+    from mmfp.core.geometry import trajectory_distance_sq
 
     x = pouring.trajectories[:4].double()
     y = pouring.trajectories[4:7].double()

@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from mmfp.config import REPO_ROOT
-from mmfp.report import CSV_HEADER
+from mmfp.reporting.tables import CSV_HEADER
 
 
 def _dvc_yaml() -> dict:
@@ -29,7 +29,7 @@ def test_stages_call_only_the_cli_and_declare_params():
 
 
 def test_pipeline_runs_are_registered_methods_supporting_their_task(params):
-    from mmfp.interface import get_method
+    from mmfp.methods.base import get_method
 
     runs = {(task, m) for task, methods in params["pipeline"]["methods"].items() for m in methods}
     for task, method in runs:

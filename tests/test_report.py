@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from mmfp.cli import main
-from mmfp.report import CSV_HEADER, collect_from_files, summarise
+from mmfp.reporting.tables import CSV_HEADER, collect_from_files, summarise
 
 ACC = {"style": 0.9, "direction": 0.8, "both": 0.7}
 
@@ -58,7 +58,7 @@ def test_cli_writes_md_tex_csv_with_bold_best(metrics_dir, tmp_path, capsys):
 
 def test_report_from_mlflow_matches_metrics(metrics_dir, tmp_path, tiny_params, capsys):
     from mmfp.config import load_params
-    from mmfp.report_mlflow import log_evaluation
+    from mmfp.pipeline.evaluation_runs import log_evaluation
 
     params = load_params(tiny_params)
     for f in sorted(metrics_dir.glob("pouring/*/seed*.json")):

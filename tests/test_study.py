@@ -8,7 +8,7 @@ import optuna
 import pytest
 
 from mmfp.config import load_params
-from mmfp.study import (StudyDefinition, get_study, optimize, register_study, sampler_seed, study_names,
+from mmfp.tuning.study import (StudyDefinition, get_study, optimize, register_study, sampler_seed, study_names,
                         validation_split)
 
 
@@ -59,14 +59,14 @@ def test_study_runs_logs_and_resumes(tiny_params, tmp_path):
     study = optimize(defn, params, storage, n_trials=2, timeout=None)  # resumes: one more trial
     assert [t.state.name for t in study.trials] == ["COMPLETE", "COMPLETE"]
     assert study.trials[0].params != study.trials[1].params  # the resumed sampler does not replay trial 0
-    from mmfp import tracking
+    from mmfp.pipeline import tracking
 
     trials = tracking.find_runs(params, "toy2d", {"stage": "study-trial", "study": "test-toy2d"})
     parents = tracking.find_runs_any_status(params, "toy2d", {"stage": "study", "study": "test-toy2d"})
     assert len(trials) == 2 and len(parents) == 1
     assert all(r.data.tags["mlflow.parentRunId"] == parents[0].info.run_id for r in trials)
     assert all("objective" in r.data.metrics for r in trials)
-    from mmfp.study_plots import write_study_tables
+    from mmfp.tuning.plots import write_study_tables
 
     written = write_study_tables(study, tmp_path / "tables")
     csv = __import__("pandas").read_csv(tmp_path / "tables" / "trials.csv")
@@ -108,7 +108,7 @@ def test_pruning_reports_the_monitored_metric_per_latent_dim_and_prunes():
 
     import torch
 
-    from mmfp.study import lookup, pruning_callback
+    from mmfp.tuning.study import lookup, pruning_callback
 
     params = {"manifold": {"default": {"latent_dim": 3}, "waving": {"latent_dim": 6}, "pouring": {}}}
     assert lookup(params, "manifold.waving.latent_dim") == 6 and lookup(params, "manifold.pouring.latent_dim") == 3

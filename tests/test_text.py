@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from mmfp.errors import MMFPError
-from mmfp.text import TextEncoder
+from mmfp.text.encoder import TextEncoder
 
 
 @pytest.fixture(scope="module")

@@ -76,7 +76,7 @@ def plot_demonstrations(data: TaskData, out: str | Path) -> Path:
 
 
 def _plot_pouring_demos(data: TaskData, out: str | Path) -> Path:
-    from mmfp.geometry import so3_log_np
+    from mmfp.core.geometry import so3_log_np
 
     x = data.trajectories.numpy().astype(np.float64)
     dirs = data.attribute_values["direction"]

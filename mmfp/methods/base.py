@@ -210,7 +210,7 @@ def register(cls: type[MotionMethod]) -> type[MotionMethod]:
 
 
 def _import_all() -> None:
-    import mmfp.primitive  # noqa: F401  (mmfp, mmfp_noreg)
+    import mmfp.methods.mmfp  # noqa: F401  (mmfp, mmfp_noreg)
 
     try:
         import baselines  # noqa: F401

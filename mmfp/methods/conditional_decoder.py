@@ -1,7 +1,7 @@
 """Shared pieces of the conditional-autoencoder baselines (TCVAE, MMP): plain functions and modules.
 
 - :class:`ConditionalDecoder` f(z, tau): latent (B, m) and text embedding (B, p) -> normalised flat
-  trajectory coordinates (B, D) (see :class:`mmfp.representation.TrajectoryCoordinates`).
+  trajectory coordinates (B, D) (see :class:`mmfp.core.representation.TrajectoryCoordinates`).
 - :func:`sample_pairs`: a minibatch of (demo, text) training pairs.
 - :func:`distinct_embeddings`: tau for each text of a list, encoding each distinct text once.
 - :func:`fit_gmm` / :func:`sample_gmm`: a small, seeded EM for a full-covariance Gaussian mixture
@@ -17,8 +17,8 @@ from typing import Sequence
 import torch
 from torch import nn
 
-from mmfp.geometry import trajectory_distance_sq
-from mmfp.nets import mlp
+from mmfp.core.geometry import trajectory_distance_sq
+from mmfp.core.nets import mlp
 
 
 class ConditionalDecoder(nn.Module):

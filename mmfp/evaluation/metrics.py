@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import torch
 
-from mmfp.geometry import ROTATION_WEIGHT, mean_squared_jerk
+from mmfp.core.geometry import ROTATION_WEIGHT, mean_squared_jerk
 
 
 def pairwise_distance_sq(x: torch.Tensor, y: torch.Tensor, space: str) -> torch.Tensor:

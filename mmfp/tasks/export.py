@@ -15,7 +15,7 @@ from mmfp.tasks.base import TaskData
 def write_task_folder(data: TaskData, out_dir: Path) -> Path:
     """Write ``demos.npz`` (trajectories), ``texts.json`` (annotations, attributes, paraphrases) and
     ``demos.png`` into ``out_dir``, atomically (a temporary folder renamed at the end)."""
-    from mmfp.plots import plot_demonstrations
+    from mmfp.core.plotting import plot_demonstrations
 
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from mmfp.interface import LossModule
+from mmfp.methods.base import LossModule
 
 
 class RepeatedBatch(Dataset):

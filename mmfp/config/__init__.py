@@ -17,7 +17,7 @@ import yaml
 
 from mmfp.errors import MMFPError
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parent.parent.parent
 
 
 def default_params_path() -> Path:

@@ -24,8 +24,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mmfp.flow import integrate
-from mmfp.text import check_text
+from mmfp.methods.solvers import integrate
+from mmfp.text.encoder import check_text
 
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
 TEXT_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
@@ -48,7 +48,7 @@ def _linear_layers(net: nn.Sequential) -> list[nn.Linear]:
     layers = [m for m in net if isinstance(m, nn.Linear)]
     acts = [m for m in net if not isinstance(m, nn.Linear)]
     if not all(isinstance(a, nn.ELU) and a.alpha == 1.0 for a in acts) or len(acts) != len(layers) - 1:
-        raise TypeError("fast sampling expects Linear-ELU-...-Linear networks (mmfp.nets.mlp)")
+        raise TypeError("fast sampling expects Linear-ELU-...-Linear networks (mmfp.core.nets.mlp)")
     return layers
 
 

@@ -19,10 +19,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mmfp.classifiers import ClassifierConfig, load_or_train
+from mmfp.evaluation.classifiers import ClassifierConfig, load_or_train
 from mmfp.config import resolve_path
 from mmfp.errors import MMFPError
-from mmfp.metrics import bandwidth, jerk, mmd2
+from mmfp.evaluation.metrics import bandwidth, jerk, mmd2
 from mmfp.tasks.base import TaskData
 
 
@@ -151,7 +151,7 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
     ik_samples: list[torch.Tensor] = []
     ik_cfg = None
     if data.name == "pouring" and "ik" in params:
-        from mmfp.ik import IKConfig
+        from mmfp.tasks.pouring_ik import IKConfig
 
         ik_cfg = IKConfig.from_params(params["ik"])
     for item in tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False):
@@ -174,7 +174,7 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         per_text.append(row)
     ik_feasible = ik_demos = None
     if ik_cfg is not None and ik_samples:
-        from mmfp.ik import PandaIK
+        from mmfp.tasks.pouring_ik import PandaIK
 
         solver = PandaIK(ik_cfg)
         ik_feasible = solver.feasible_fraction(torch.cat(ik_samples).numpy())

@@ -14,8 +14,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from mmfp.nets import mlp
-from mmfp.representation import TrajectoryCoordinates
+from mmfp.core.nets import mlp
+from mmfp.core.representation import TrajectoryCoordinates
 
 
 @dataclass

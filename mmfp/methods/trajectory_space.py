@@ -1,8 +1,8 @@
 """Shared pieces of the trajectory-space baselines (ddpm, fm, rfm): no method class here.
 
 - :class:`TextConditionedField`: text MLP h (Sentence-BERT vector -> small embedding) plus a fully
-  connected ELU net over [x, Fourier features of the time, h(c)] (:class:`mmfp.nets.TimeConditionedMLP`).
-- :class:`FlatCoordinates`: :class:`mmfp.representation.TrajectoryCoordinates`, optionally followed by a
+  connected ELU net over [x, Fourier features of the time, h(c)] (:class:`mmfp.core.nets.TimeConditionedMLP`).
+- :class:`FlatCoordinates`: :class:`mmfp.core.representation.TrajectoryCoordinates`, optionally followed by a
   per-coordinate standardisation (each of the step_dim coordinates, pooled over demos and time, to unit RMS).
 - :class:`FlatDataCache`: the normalised flat training vectors, computed once per data tensor.
 - :func:`pick_pairs`: a minibatch of (demo, text) pairs drawn with replacement.
@@ -17,8 +17,8 @@ import torch
 from torch import nn
 
 from mmfp.errors import MMFPError
-from mmfp.nets import TimeConditionedMLP, mlp
-from mmfp.representation import TrajectoryCoordinates
+from mmfp.core.nets import TimeConditionedMLP, mlp
+from mmfp.core.representation import TrajectoryCoordinates
 
 
 class TextConditionedField(nn.Module):

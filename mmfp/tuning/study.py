@@ -122,7 +122,7 @@ def pruning_callback(trial, monitor: str, divide_by: float = 1.0):
 
 def validation_split(data, fraction: float):
     """(data with fewer training paraphrases, validation EvalTexts from the held-back ones)."""
-    from mmfp.evaluate import EvalText
+    from mmfp.evaluation.protocol import EvalText
 
     train = copy.copy(data)
     train.paraphrases_train = {}
@@ -171,12 +171,13 @@ def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id:
     """Train and score one trial; logged as a nested MLflow run."""
     import optuna
 
-    from mmfp import tasks, tracking
+    from mmfp import tasks
+    from mmfp.pipeline import tracking
     from mmfp.config import params_hash
-    from mmfp.evaluate import evaluate
-    from mmfp.interface import get_method
-    from mmfp.runner import _mlflow_logger, fit_manifold, fit_method
-    from mmfp.text import TextEncoder
+    from mmfp.evaluation.protocol import evaluate
+    from mmfp.methods.base import get_method
+    from mmfp.pipeline.runner import _mlflow_logger, fit_manifold, fit_method
+    from mmfp.text.encoder import TextEncoder
 
     trial.set_user_attr("worker", worker_id())
     values = defn.suggest(trial)
@@ -202,7 +203,7 @@ def run_trial(defn: StudyDefinition, base: dict[str, Any], trial, parent_run_id:
             raise
         result = evaluate(model, data, params, texts=val_texts, n_samples=defn.n_samples, progress=False)
         value = scalarise(result)
-        from mmfp.report_mlflow import flat_metrics
+        from mmfp.pipeline.evaluation_runs import flat_metrics
 
         mlflow.log_metrics({f"val_{k}": v for k, v in flat_metrics(result.to_json()).items()})
         mlflow.log_metric("objective", value)
@@ -293,7 +294,7 @@ def open_study(defn: StudyDefinition, storage_url: str, worker_salt: str = ""):
 
 def parent_run(params: dict[str, Any], defn: StudyDefinition) -> str:
     """The study's parent MLflow run (reused when the study resumes)."""
-    from mmfp import tracking
+    from mmfp.pipeline import tracking
 
     runs = tracking.find_runs_any_status(params, defn.task, {"stage": "study", "study": defn.name})
     if runs:

@@ -14,10 +14,10 @@ from typing import Any
 
 import torch
 
-from mmfp.geometry import smoothness_energy, trajectory_distance_sq
-from mmfp.interface import LossModule, MethodConfig, TaskSpec, register_module
-from mmfp.nets import mlp
-from mmfp.representation import TrajectoryCoordinates
+from mmfp.core.geometry import smoothness_energy, trajectory_distance_sq
+from mmfp.methods.base import LossModule, MethodConfig, TaskSpec, register_module
+from mmfp.core.nets import mlp
+from mmfp.core.representation import TrajectoryCoordinates
 
 
 @dataclass

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from mmfp.plots import COLORS, _save, draw_pouring, draw_toy2d  # noqa: E402
+from mmfp.core.plotting import COLORS, _save, draw_pouring, draw_toy2d  # noqa: E402
 from mmfp.tasks.base import TaskData  # noqa: E402
 
 # one colour per method or flow time: tab10 without its grey (index 7), since obstacles are grey and demos black
@@ -182,7 +182,7 @@ def comparison_texts(data: TaskData) -> list[str]:
 
 def plot_comparison(data: TaskData, models: dict[str, Any], out: str | Path, n: int = 20, seed: int = 0) -> Path:
     """Samples of every method (rows) for the same texts (columns), demos of each text in black."""
-    from mmfp.paper import DISPLAY_NAMES, TABLE_ROWS
+    from mmfp.reporting.paper import DISPLAY_NAMES, TABLE_ROWS
 
     texts = comparison_texts(data)
     order = [m for m in TABLE_ROWS.get(data.name, []) if m in models] + sorted(set(models) - set(TABLE_ROWS.get(data.name, [])))

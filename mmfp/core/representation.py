@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from mmfp.geometry import ROTATION_WEIGHT, project_to_so3, so3_exp, so3_log
+from mmfp.core.geometry import ROTATION_WEIGHT, project_to_so3, so3_exp, so3_log
 
 
 class TrajectoryCoordinates(nn.Module):

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from mmfp.errors import MMFPError
-from mmfp.paper import DISPLAY_NAMES, TABLE_ROWS, paper_value
+from mmfp.reporting.paper import DISPLAY_NAMES, TABLE_ROWS, paper_value
 
 CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper", "carried"]
 CARRIED_MARK = " †"
@@ -61,7 +61,7 @@ def collect_from_files(files: Iterable[Path]) -> pd.DataFrame:
 
 def collect_from_mlflow(params: dict[str, Any], task: str) -> pd.DataFrame:
     """The same rows from the newest finished ``evaluate`` run per (method, seed) in MLflow."""
-    from mmfp import tracking
+    from mmfp.pipeline import tracking
 
     runs = tracking.find_runs(params, task, {"stage": "evaluate"})
     seen, rows = set(), []

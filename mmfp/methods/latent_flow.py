@@ -3,7 +3,7 @@
 Loss over pairs (z_i, c_i) of demo codes and text vectors:
     E_{s, z_0} |v_s(z_s, h(c_i)) - (z_i - z_0)|^2 + gamma * |h(c_i) - h(c~_ik)|^2,
 z_s = (1 - s) z_0 + s z_i, over training paraphrases c~_ik of c_i. Pure maths on tensors; the
-Lightning method that owns these networks is :class:`mmfp.primitive.MMFP`.
+Lightning method that owns these networks is :class:`mmfp.methods.mmfp.MMFP`.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ import torch
 from torch import nn
 
 from mmfp.errors import MMFPError
-from mmfp.flow import SOLVERS, integrate, straight_path
-from mmfp.interface import MethodConfig
-from mmfp.nets import TimeConditionedMLP, mlp
+from mmfp.methods.solvers import SOLVERS, integrate, straight_path
+from mmfp.methods.base import MethodConfig
+from mmfp.core.nets import TimeConditionedMLP, mlp
 
 
 @dataclass

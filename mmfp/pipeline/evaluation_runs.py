@@ -7,7 +7,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from mmfp import tracking
+from mmfp.pipeline import tracking
 from mmfp.config import params_hash
 
 

@@ -9,14 +9,15 @@ from typing import Any
 
 import torch
 
-from mmfp import tasks, tracking
+from mmfp import tasks
+from mmfp.pipeline import tracking
 from mmfp.config import params_hash, section
 from mmfp.errors import MMFPError
-from mmfp.interface import MotionMethod, TaskSpec, get_method, load_checkpoint
-from mmfp.manifold import ManifoldConfig, MotionManifold
+from mmfp.methods.base import MotionMethod, TaskSpec, get_method, load_checkpoint
+from mmfp.methods.manifold import ManifoldConfig, MotionManifold
 from mmfp.tasks.base import TaskData
-from mmfp.text import TextEncoder
-from mmfp.training import fit
+from mmfp.text.encoder import TextEncoder
+from mmfp.pipeline.training import fit
 
 
 def merged_section(params: dict[str, Any], group: str, name: str | None, task: str) -> dict[str, Any]:
@@ -149,12 +150,12 @@ def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: 
         model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress)
         model.meta = {"run_id": active.info.run_id, "task": data.name, "seed": seed, "method": "manifold"}
         with torch.no_grad():
-            from mmfp.geometry import trajectory_distance_sq
+            from mmfp.core.geometry import trajectory_distance_sq
 
             recon = trajectory_distance_sq(model.decode(model.encode(data.trajectories)), data.trajectories, data.space)
         mlflow.log_metric("final/recon", float(recon.mean()))
         _log_checkpoint(mlflow, model, out)
-        from mmfp.figures import plot_latent_codes
+        from mmfp.reporting.figures import plot_latent_codes
 
         with tempfile.TemporaryDirectory() as tmp:
             plot_latent_codes(model.encode(data.trajectories).detach(), data, Path(tmp) / "latent_codes.png")
@@ -201,7 +202,7 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
                            logger=_mlflow_logger(params, active.info.run_id), progress=progress)
         model.meta = {"run_id": active.info.run_id, "task": task, "seed": seed, "method": method}
         _log_checkpoint(mlflow, model, out)
-        from mmfp.figures import training_figures
+        from mmfp.reporting.figures import training_figures
 
         with tempfile.TemporaryDirectory() as tmp:
             for f in training_figures(model, data, Path(tmp)):

@@ -10,9 +10,9 @@ from typing import Any, Sequence
 
 import torch
 
-from mmfp.interface import MotionMethod, TaskSpec, register
-from mmfp.latent_flow import LatentFlow, LatentFlowConfig
-from mmfp.manifold import ManifoldConfig, MotionManifold
+from mmfp.methods.base import MotionMethod, TaskSpec, register
+from mmfp.methods.latent_flow import LatentFlow, LatentFlowConfig
+from mmfp.methods.manifold import ManifoldConfig, MotionManifold
 
 
 @register
