@@ -1,278 +1,142 @@
-# The whole pipeline: data -> text embeddings -> motion manifolds -> methods -> evaluation -> tables.
-# Every stage calls only the `mmfp` CLI. Seeds come from params.yaml (`seeds`).
+# The whole pipeline: resolve -> data -> text embeddings -> scorers -> motion manifolds -> methods -> evaluation
+# -> tables and figures. Every stage calls only the `mmfp` CLI. What it builds comes from params.yaml:
+# `pipeline.tasks`, `pipeline.models` and `pipeline.latent_models` (TASK/METHOD entries; `mmfp pipeline check`
+# validates them) and `seeds`. Adding a task or a method is an edit of those lists, not of this file.
+#
+# Dependencies. `resolve` reads the whole composed config (params.yaml and configs/) and the code folders, and
+# writes for every stage below one small JSON, artifacts/resolved/<task>/<stage or method>.json: the config the
+# stage reads, the hashes of its task's input files and a fingerprint of the source files in the import closure
+# of the modules it runs (mmfp/pipeline/resolve.py). Each later stage depends on its JSON and on the data it
+# reads, so it is stale exactly when something it reads changed (`dvc status` says which).
+#
+# TASK/METHOD entries: DVC's interpolation cannot split a string, so the commands split it with the shell
+# ($(dirname toy2d/ddpm) = toy2d, $(basename toy2d/ddpm) = ddpm), and a dep names a task's own file through
+# TASK/METHOD/.. , which DVC normalises (data/toy2d/ddpm/.. is data/toy2d).
 vars:
   - params.yaml
 
 stages:
+  resolve:
+    cmd: mmfp pipeline resolve --out artifacts/resolved
+    deps:
+      - mmfp
+      - baselines
+      - studies
+      - configs
+    params:
+      - params.yaml:
+    outs:
+      - artifacts/resolved
+
   data:
-    foreach: [toy2d, pouring, waving]
+    foreach: ${pipeline.tasks}
     do:
       cmd: mmfp data build --task ${item} --out data/${item}
       deps:
-        - mmfp/tasks
-        - mmfp/plots.py
-        - mmfp/datasets.py
-      params:
-        - tasks.${item}
+        - artifacts/resolved/${item}/data.json
       outs:
         - data/${item}
 
   embed:
-    foreach: [toy2d, pouring, waving]
+    foreach: ${pipeline.tasks}
     do:
-      cmd: mmfp embed --task ${item} --out artifacts/text/${item}.json
+      cmd: mmfp embed --task ${item} --out artifacts/text/${item}/summary.json
       deps:
-        - mmfp/text.py
-        - mmfp/tasks/textdata/${item}.json
-      params:
-        - text
+        - artifacts/resolved/${item}/embed.json
       outs:
-        - artifacts/text/${item}.json
+        - artifacts/text/${item}/summary.json
 
+  # attribute classifiers; a task scored geometrically (toy2d) gets a small scorer record, so every task has one
   classifier:
-    foreach: [pouring, waving]
+    foreach: ${pipeline.tasks}
     do:
       cmd: mmfp classifier --task ${item} --out artifacts/classifiers/${item}.pt
       deps:
+        - artifacts/resolved/${item}/classifier.json
         - data/${item}
-        - mmfp/classifiers.py
-        - mmfp/representation.py
-      params:
-        - evaluation.classifier
       outs:
         - artifacts/classifiers/${item}.pt
 
+  # stage 1 of the two-stage methods: one motion manifold per task and seed
   manifold:
     matrix:
-      task: [toy2d, pouring, waving]
+      task: ${pipeline.tasks}
       seed: ${seeds}
     cmd: >-
       mmfp train-manifold --task ${item.task} --seed ${item.seed} --no-progress
       --out artifacts/manifolds/${item.task}/seed${item.seed}.pt
     deps:
+      - artifacts/resolved/${item.task}/manifold.json
       - data/${item.task}
-      - mmfp/manifold.py
-      - mmfp/representation.py
-      - mmfp/geometry.py
-      - mmfp/nets.py
-      - mmfp/training.py
-    params:
-      - threads
-      - tasks.${item.task}
-      - manifold.default
-      - manifold.${item.task}
     outs:
       - artifacts/manifolds/${item.task}/seed${item.seed}.pt
 
-  train_mmfp:
+  # one-stage methods (pipeline.models)
+  train:
     matrix:
-      task: [toy2d, pouring, waving]
+      model: ${pipeline.models}
       seed: ${seeds}
     cmd: >-
-      mmfp train --task ${item.task} --method mmfp --seed ${item.seed} --no-progress
-      --manifold artifacts/manifolds/${item.task}/seed${item.seed}.pt
-      --out artifacts/models/${item.task}/mmfp/seed${item.seed}.pt
+      mmfp train --task $(dirname ${item.model}) --method $(basename ${item.model}) --seed ${item.seed} --no-progress
+      --out artifacts/models/${item.model}/seed${item.seed}.pt
     deps:
-      - artifacts/manifolds/${item.task}/seed${item.seed}.pt
-      - artifacts/text/${item.task}.json
-      - mmfp/latent_flow.py
-      - mmfp/primitive.py
-      - mmfp/flow.py
-    params:
-      - threads
-      - text
-      - tasks.${item.task}
-      - manifold.default
-      - manifold.${item.task}
-      - methods.mmfp.default
-      - methods.mmfp.${item.task}
+      - artifacts/resolved/${item.model}.json
+      - data/${item.model}/..
+      - artifacts/text/${item.model}/../summary.json
     outs:
-      - artifacts/models/${item.task}/mmfp/seed${item.seed}.pt
+      - artifacts/models/${item.model}/seed${item.seed}.pt
 
-  train_mmfp_noreg:
+  # two-stage methods (pipeline.latent_models), on the task's motion manifold of the same seed
+  train_latent:
     matrix:
-      task: [pouring, waving]
+      model: ${pipeline.latent_models}
       seed: ${seeds}
     cmd: >-
-      mmfp train --task ${item.task} --method mmfp_noreg --seed ${item.seed} --no-progress
-      --manifold artifacts/manifolds/${item.task}/seed${item.seed}.pt
-      --out artifacts/models/${item.task}/mmfp_noreg/seed${item.seed}.pt
+      mmfp train --task $(dirname ${item.model}) --method $(basename ${item.model}) --seed ${item.seed} --no-progress
+      --manifold artifacts/manifolds/$(dirname ${item.model})/seed${item.seed}.pt
+      --out artifacts/models/${item.model}/seed${item.seed}.pt
     deps:
-      - artifacts/manifolds/${item.task}/seed${item.seed}.pt
-      - artifacts/text/${item.task}.json
-      - mmfp/latent_flow.py
-      - mmfp/primitive.py
-      - mmfp/flow.py
-    params:
-      - threads
-      - text
-      - tasks.${item.task}
-      - manifold.default
-      - manifold.${item.task}
-      - methods.mmfp.default
-      - methods.mmfp.${item.task}
+      - artifacts/resolved/${item.model}.json
+      - artifacts/manifolds/${item.model}/../seed${item.seed}.pt
+      - artifacts/text/${item.model}/../summary.json
     outs:
-      - artifacts/models/${item.task}/mmfp_noreg/seed${item.seed}.pt
-
-  # ---- baselines (one file each in baselines/) ----
-  train_latent_diffusion:
-    matrix:
-      method: [mmp_diffusion_ve, mmp_diffusion_vp1, mmp_diffusion_vp2]
-      seed: ${seeds}
-    cmd: >-
-      mmfp train --task toy2d --method ${item.method} --seed ${item.seed} --no-progress
-      --manifold artifacts/manifolds/toy2d/seed${item.seed}.pt
-      --out artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
-    deps:
-      - artifacts/manifolds/toy2d/seed${item.seed}.pt
-      - artifacts/text/toy2d.json
-      - baselines/latent_diffusion.py
-      - mmfp/latent_flow.py
-      - mmfp/flow.py
-    params:
-      - threads
-      - text
-      - tasks.toy2d
-      - manifold.default
-      - manifold.toy2d
-      - methods.mmp_diffusion.default
-      - methods.mmp_diffusion.toy2d
-    outs:
-      - artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
-
-  train_baseline_pouring:
-    matrix:
-      method: [ddpm, rfm, tcvae, mmp]
-      seed: ${seeds}
-    cmd: >-
-      mmfp train --task pouring --method ${item.method} --seed ${item.seed} --no-progress
-      --out artifacts/models/pouring/${item.method}/seed${item.seed}.pt
-    deps:
-      - data/pouring
-      - artifacts/text/pouring.json
-      - baselines/${item.method}.py
-    params:
-      - threads
-      - text
-      - tasks.pouring
-      - methods.${item.method}.default
-      - methods.${item.method}.pouring
-    outs:
-      - artifacts/models/pouring/${item.method}/seed${item.seed}.pt
-
-  train_baseline_waving:
-    matrix:
-      method: [ddpm, fm, tcvae, mmp]
-      seed: ${seeds}
-    cmd: >-
-      mmfp train --task waving --method ${item.method} --seed ${item.seed} --no-progress
-      --out artifacts/models/waving/${item.method}/seed${item.seed}.pt
-    deps:
-      - data/waving
-      - artifacts/text/waving.json
-      - baselines/${item.method}.py
-    params:
-      - threads
-      - text
-      - tasks.waving
-      - methods.${item.method}.default
-      - methods.${item.method}.waving
-    outs:
-      - artifacts/models/waving/${item.method}/seed${item.seed}.pt
+      - artifacts/models/${item.model}/seed${item.seed}.pt
 
   # ---- evaluation: one metrics JSON per (task, method, seed) ----
-  train_baseline_toy2d:
+  # the scorer dep is the whole folder (a path cannot be built from TASK/METHOD to <task>.pt): a retrained
+  # scorer of one task marks every task's evaluations stale
+  evaluate:
     matrix:
-      method: [ddpm, fm, tcvae, mmp]
+      model: ${pipeline.models}
       seed: ${seeds}
-    cmd: >-
-      mmfp train --task toy2d --method ${item.method} --seed ${item.seed} --no-progress
-      --out artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
-    deps:
-      - data/toy2d
-      - artifacts/text/toy2d.json
-      - baselines/${item.method}.py
-    params:
-      - threads
-      - text
-      - tasks.toy2d
-      - methods.${item.method}.default
-      - methods.${item.method}.toy2d
-    outs:
-      - artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
-
-  # ---- evaluation: one metrics JSON per (task, method, seed) ----
-  evaluate_toy2d:
-    matrix:
-      method: ${pipeline.methods.toy2d}
-      seed: ${seeds}
-    cmd: >-
-      mmfp evaluate --task toy2d --method ${item.method} --no-progress
-      --checkpoint artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
-      --out metrics/toy2d/${item.method}/seed${item.seed}.json
-    deps:
-      - artifacts/models/toy2d/${item.method}/seed${item.seed}.pt
-      - mmfp/evaluate.py
-      - mmfp/metrics.py
-    params:
-      - evaluation
-      - tasks.toy2d
-    metrics:   # in git (small): the tables can be rebuilt from a clone without the DVC cache
-      - metrics/toy2d/${item.method}/seed${item.seed}.json:
+    cmd: &evaluate_cmd >-
+      mmfp evaluate --task $(dirname ${item.model}) --method $(basename ${item.model}) --no-progress
+      --checkpoint artifacts/models/${item.model}/seed${item.seed}.pt
+      --out metrics/${item.model}/seed${item.seed}.json
+    deps: &evaluate_deps
+      - artifacts/resolved/${item.model}/../evaluate.json
+      - artifacts/models/${item.model}/seed${item.seed}.pt
+      - artifacts/classifiers
+    metrics: &evaluate_metrics  # in git (small): the tables can be rebuilt from a clone without the DVC cache
+      - metrics/${item.model}/seed${item.seed}.json:
           cache: false
 
-  evaluate_pouring:
+  evaluate_latent:
     matrix:
-      method: ${pipeline.methods.pouring}
+      model: ${pipeline.latent_models}
       seed: ${seeds}
-    cmd: >-
-      mmfp evaluate --task pouring --method ${item.method} --no-progress
-      --checkpoint artifacts/models/pouring/${item.method}/seed${item.seed}.pt
-      --out metrics/pouring/${item.method}/seed${item.seed}.json
-    deps:
-      - artifacts/models/pouring/${item.method}/seed${item.seed}.pt
-      - mmfp/evaluate.py
-      - mmfp/metrics.py
-      - mmfp/classifiers.py
-      - artifacts/classifiers/pouring.pt
-      - mmfp/ik.py
-    params:
-      - evaluation
-      - tasks.pouring
-      - ik
-    metrics:   # in git (small): the tables can be rebuilt from a clone without the DVC cache
-      - metrics/pouring/${item.method}/seed${item.seed}.json:
-          cache: false
+    cmd: *evaluate_cmd
+    deps: *evaluate_deps
+    metrics: *evaluate_metrics
 
-  evaluate_waving:
-    matrix:
-      method: ${pipeline.methods.waving}
-      seed: ${seeds}
-    cmd: >-
-      mmfp evaluate --task waving --method ${item.method} --no-progress
-      --checkpoint artifacts/models/waving/${item.method}/seed${item.seed}.pt
-      --out metrics/waving/${item.method}/seed${item.seed}.json
-    deps:
-      - artifacts/models/waving/${item.method}/seed${item.seed}.pt
-      - mmfp/evaluate.py
-      - mmfp/metrics.py
-      - mmfp/classifiers.py
-      - artifacts/classifiers/waving.pt
-    params:
-      - evaluation
-      - tasks.waving
-    metrics:   # in git (small): the tables can be rebuilt from a clone without the DVC cache
-      - metrics/waving/${item.method}/seed${item.seed}.json:
-          cache: false
-
+  # ---- tables and figures per task; rows: the task's entries of pipeline.models and pipeline.latent_models ----
   report:
-    foreach: [toy2d, pouring, waving]
+    foreach: ${pipeline.tasks}
     do:
       cmd: mmfp report --task ${item} --metrics-dir metrics --out reports/tables
       deps:
+        - artifacts/resolved/${item}/report.json
         - metrics/${item}
-        - mmfp/report.py
-        - mmfp/paper.py
       outs:
         - reports/tables/${item}.md:
             cache: false
@@ -282,12 +146,12 @@ stages:
             cache: false
 
   figures:
-    foreach: [toy2d, pouring, waving]
+    foreach: ${pipeline.tasks}
     do:
       cmd: mmfp figures --task ${item} --models artifacts/models/${item} --out reports/figures/${item}
       deps:
+        - artifacts/resolved/${item}/figures.json
         - artifacts/models/${item}
-        - mmfp/figures.py
       outs:
         - reports/figures/${item}/comparison.png:
             cache: false

@@ -1,15 +1,4 @@
-"""Baselines of the MMFP paper, each one file behind the one interface (see mmfp.interface).
+"""Baselines of the MMFP paper, one file each behind the one interface (:mod:`mmfp.methods.base`).
 
-``load_all()`` imports every module of this package so that their ``@register`` decorators run.
+They are listed by name in :mod:`mmfp.methods.registry`; importing this package imports none of them.
 """
-
-from __future__ import annotations
-
-import importlib
-import pkgutil
-
-
-def load_all() -> None:
-    for info in pkgutil.iter_modules(__path__):
-        if not info.name.startswith("_"):
-            importlib.import_module(f"{__name__}.{info.name}")

@@ -32,10 +32,9 @@ from mmfp.methods.trajectory_space import (
     TextConditionedField,
     check_net_sizes,
     pick_pairs,
-    repeated_text_vectors,
 )
 from mmfp.errors import MMFPError
-from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
 
 SCHEDULES = ("linear", "cosine")
 VARIANCES = ("posterior", "beta")
@@ -124,12 +123,10 @@ class DDPMConfig(MethodConfig):
             raise MMFPError("ddpm: clip_x0 must be >= 0 (0 = off)")
 
 
-@register
 class DDPM(MotionMethod):
     """Text-conditioned DDPM over whole trajectories (flat normalised coordinates)."""
 
     name = "ddpm"
-    tasks = ("toy2d", "pouring", "waving")
     config_cls = DDPMConfig
 
     def __init__(self, config: DDPMConfig, spec: TaskSpec) -> None:
@@ -190,6 +187,6 @@ class DDPM(MotionMethod):
 
     @torch.no_grad()
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        c = repeated_text_vectors(self, texts, n)
+        c = self.text_vectors(texts).repeat_interleave(n, dim=0)
         x = self.coords.from_flat(self.sample_flat(c, generator))
         return x.reshape(len(texts), n, *x.shape[1:])

@@ -2,9 +2,9 @@
 
 x_1 is a whole trajectory as one vector of D = T * n numbers (:class:`mmfp.core.representation.TrajectoryCoordinates`,
 R^n tasks only; each joint optionally standardised, ``standardize``), x_0 ~ N(0, I), conditional OT path x_s = (1 - s) x_0 + s x_1 with target velocity
-x_1 - x_0 (:func:`mmfp.methods.solvers.straight_path`); a text-conditioned fully connected ELU net v(x_s, s, c) is
+x_1 - x_0 (:class:`mmfp.methods.paths.CondOTProbPath`); a text-conditioned fully connected ELU net v(x_s, s, c) is
 trained with |v - (x_1 - x_0)|^2 (mean over coordinates). Sampling integrates dx/ds = v from s = 0 to 1
-with :func:`mmfp.methods.solvers.integrate`.
+with :class:`mmfp.methods.solvers.ODESolver`.
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from mmfp.methods.trajectory_space import (
     TextConditionedField,
     check_net_sizes,
     pick_pairs,
-    repeated_text_vectors,
 )
 from mmfp.errors import MMFPError
-from mmfp.methods.solvers import SOLVERS, integrate, straight_path
-from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.methods.paths import CondOTProbPath
+from mmfp.methods.solvers import SOLVERS, ODESolver
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
 
 
 @dataclass
@@ -57,12 +57,11 @@ class FMConfig(MethodConfig):
             raise MMFPError("fm: ode_steps must be >= 1")
 
 
-@register
 class FlowMatching(MotionMethod):
     """Text-conditioned flow matching over whole trajectories in R^(T n)."""
 
     name = "fm"
-    tasks = ("toy2d", "waving")
+    spaces = ("euclidean",)
     config_cls = FMConfig
 
     def __init__(self, config: FMConfig, spec: TaskSpec) -> None:
@@ -73,6 +72,7 @@ class FlowMatching(MotionMethod):
         D = self.coords.dim
         self.velocity = TextConditionedField(D, spec.text_dim, config.text_hidden, config.text_embed_dim,
                                              config.velocity_hidden, D, config.time_freqs)
+        self.path = CondOTProbPath()
         self._cache = FlatDataCache()
 
     def setup_data(self, data: dict[str, Any]) -> None:
@@ -87,11 +87,9 @@ class FlowMatching(MotionMethod):
         x1 = flat[demo]
         x0 = torch.randn(x1.shape, generator=gen)
         s = torch.rand(cfg.batch_size, generator=gen)
-        xs, target = straight_path(x0, x1, s)
-        if cfg.prediction == "data":
-            loss = ((self.velocity(xs, c, s) - x1) ** 2).mean()
-        else:
-            loss = ((self.velocity(xs, c, s) - target) ** 2).mean()
+        sample = self.path.sample(x0, x1, s)
+        target = x1 if cfg.prediction == "data" else sample.dx_s
+        loss = ((self.velocity(sample.x_s, c, s) - target) ** 2).mean()
         return loss, {"flow_matching": loss.detach()}
 
     def _velocity(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
@@ -99,18 +97,18 @@ class FlowMatching(MotionMethod):
         out = self.velocity(x, c, s)
         if self.config.prediction == "velocity":
             return out
-        return (out - x) / (1.0 - s).clamp_min(self.config.min_remaining)
+        return self.path.velocity_from_x1(x, out, s, self.config.min_remaining)
 
     @torch.no_grad()
     def sample_flat(self, c: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """c (B, c_dim) -> x_1 (B, D) normalised flat samples."""
         cfg: FMConfig = self.config
         x0 = torch.randn(c.shape[0], self.coords.dim, generator=generator)
-        return integrate(lambda x, s: self._velocity(x, c, s), x0, method=cfg.solver, steps=cfg.ode_steps,
-                         rtol=cfg.rtol, atol=cfg.atol)
+        return ODESolver(lambda x, s: self._velocity(x, c, s)).sample(x0, method=cfg.solver, steps=cfg.ode_steps,
+                                                                      rtol=cfg.rtol, atol=cfg.atol)
 
     @torch.no_grad()
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        c = repeated_text_vectors(self, texts, n)
+        c = self.text_vectors(texts).repeat_interleave(n, dim=0)
         x = self.coords.from_flat(self.sample_flat(c, generator))
         return x.reshape(len(texts), n, *x.shape[1:])

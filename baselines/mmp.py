@@ -20,11 +20,11 @@ from typing import Any, Sequence
 
 import torch
 
-from mmfp.methods.conditional_decoder import ConditionalDecoder, distinct_embeddings, fit_gmm, sample_gmm, sample_pairs
+from mmfp.methods.conditional_decoder import ConditionalDecoder, fit_gmm, sample_gmm, sample_pairs
 from mmfp.errors import MMFPError
 from mmfp.core.geometry import smoothness_energy, trajectory_distance_sq
-from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
-from mmfp.methods.latent_flow import TextEmbedding
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
+from mmfp.methods.text_conditioning import TextEmbedding
 from mmfp.core.nets import mlp
 from mmfp.core.representation import TrajectoryCoordinates
 
@@ -60,11 +60,9 @@ class MMPConfig(MethodConfig):
             raise MMFPError("mmp: gmm_components, gmm_iters, gmm_restarts and batch_size must be >= 1")
 
 
-@register
 class MMP(MotionMethod):
     name = "mmp"
     config_cls = MMPConfig
-    tasks = ("toy2d", "pouring", "waving")
 
     def __init__(self, config: MMPConfig, spec: TaskSpec) -> None:
         super().__init__(config, spec)
@@ -141,7 +139,7 @@ class MMP(MotionMethod):
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         if not bool(self.gmm_fitted):
             raise MMFPError("mmp: the GMM prior is not fitted; train the model (or call fit_prior(x)) first")
-        tau = distinct_embeddings(self, texts, self.h).repeat_interleave(n, dim=0)
+        tau = self.text_vectors(texts, self.h).repeat_interleave(n, dim=0)
         z = sample_gmm(self.gmm_weights, self.gmm_means, self.gmm_covs, len(texts) * n, generator)
         x = self.decode_with(z, tau)
         return x.reshape(len(texts), n, *x.shape[1:])

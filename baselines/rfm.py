@@ -10,13 +10,14 @@ analogue of FM's N(0, I) in normalised coordinates.
 
 Path (per pose, the geodesic of the product metric): R_s = R_0 exp(s log(R_0^T R_1)),
 p_s = (1 - s) p_0 + s p_1, with constant body-frame angular velocity omega = log(R_0^T R_1) and linear
-velocity v = p_1 - p_0 (:func:`se3_geodesic`). A text-conditioned fully connected ELU net reads the
-local coordinates to_flat(x_s) (normalised, D = 6T), s and c, and predicts the tangent [omega, v] per
+velocity v = p_1 - p_0 (:class:`mmfp.methods.paths.GeodesicSE3Path`). A text-conditioned fully connected
+ELU net reads the local coordinates to_flat(x_s) (normalised, D = 6T), s and c, and predicts the tangent [omega, v] per
 step in the same normalised units (each coordinate divided by its sigma), or, with ``prediction: data``,
 the end poses x_1 in normalised local coordinates (velocity log_{x_s}(x1_hat) / (1 - s)); the loss is the
 mean squared error there (with ``standardize: false`` that is the protocol metric 20 |d omega|^2 + |d v|^2 / scale^2).
-Sampling integrates on the group: R <- R exp(h omega_hat), p <- p + h v_hat (``euler``), or the same
-step taken with the velocity at the midpoint pose (``midpoint``).
+Sampling integrates on the group with :class:`mmfp.methods.solvers.ODESolver` and the path's step:
+R <- R exp(h omega_hat), p <- p + h v_hat (``euler``), or the same step taken with the velocity at the
+midpoint pose (``midpoint``).
 """
 
 from __future__ import annotations
@@ -26,41 +27,13 @@ from typing import Any, Sequence
 
 import torch
 
-from mmfp.methods.trajectory_space import FlatCoordinates, TextConditionedField, check_net_sizes, pick_pairs, repeated_text_vectors
+from mmfp.methods.trajectory_space import FlatCoordinates, TextConditionedField, check_net_sizes, pick_pairs
 from mmfp.errors import MMFPError
-from mmfp.core.geometry import so3_exp, so3_log
-from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
+from mmfp.methods.paths import GeodesicSE3Path
+from mmfp.methods.solvers import ODESolver
 
 RFM_SOLVERS = ("euler", "midpoint")
-
-
-# ---- the maths (plain tensors) ---------------------------------------------------------------
-def se3_geodesic(R0: torch.Tensor, p0: torch.Tensor, R1: torch.Tensor, p1: torch.Tensor, s: torch.Tensor):
-    """Geodesic of SO(3) x R^3 from (R0, p0) to (R1, p1) at time s, and its (constant) velocity.
-
-    R0, R1 (..., 3, 3); p0, p1 (..., 3); s broadcastable to (...). Returns R_s (..., 3, 3), p_s (..., 3),
-    omega (..., 3) body-frame angular velocity log(R0^T R1) (dR_s/ds = R_s [omega]_x), v (..., 3) = p1 - p0.
-    """
-    omega = so3_log(R0.transpose(-1, -2) @ R1)
-    v = p1 - p0
-    s = torch.as_tensor(s, dtype=p0.dtype).unsqueeze(-1)
-    R_s = R0 @ so3_exp(s * omega)
-    p_s = p0 + s * v
-    return R_s, p_s, omega.expand_as(p_s), v.expand_as(p_s)
-
-
-def se3_step(R: torch.Tensor, p: torch.Tensor, omega: torch.Tensor, v: torch.Tensor, h: float):
-    """One explicit step on SO(3) x R^3 along body-frame velocity: (R exp(h omega), p + h v)."""
-    return R @ so3_exp(h * omega), p + h * v
-
-
-def poses(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    """Rotations (..., 3, 3) and positions (..., 3) -> homogeneous (..., 4, 4)."""
-    out = torch.zeros(*R.shape[:-2], 4, 4, dtype=R.dtype, device=R.device)
-    out[..., :3, :3] = R
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
-    return out
 
 
 # ---- the method ------------------------------------------------------------------------------
@@ -93,12 +66,11 @@ class RFMConfig(MethodConfig):
             raise MMFPError("rfm: ode_steps must be >= 1 and base_std > 0")
 
 
-@register
 class RiemannianFlowMatching(MotionMethod):
     """Text-conditioned Riemannian flow matching over SE(3)^T trajectories."""
 
     name = "rfm"
-    tasks = ("pouring",)
+    spaces = ("SE3",)
     config_cls = RFMConfig
 
     def __init__(self, config: RFMConfig, spec: TaskSpec) -> None:
@@ -109,6 +81,7 @@ class RiemannianFlowMatching(MotionMethod):
         D = self.coords.dim
         self.velocity = TextConditionedField(D, spec.text_dim, config.text_hidden, config.text_embed_dim,
                                              config.velocity_hidden, D, config.time_freqs)
+        self.path = GeodesicSE3Path()
 
     def setup_data(self, data: dict[str, Any]) -> None:
         self.coords.fit(data["x"], self.config.standardize)
@@ -122,16 +95,12 @@ class RiemannianFlowMatching(MotionMethod):
         """x_0 (B, T, 4, 4) from the base distribution."""
         return self.coords.from_flat(self.config.base_std * torch.randn(B, self.coords.dim, generator=generator))
 
-    def predict_velocity(self, R: torch.Tensor, p: torch.Tensor, c: torch.Tensor, s) -> tuple[torch.Tensor, torch.Tensor]:
-        """(omega_hat, v_hat) (B, T, 3) each, in data units, at poses (R (B, T, 3, 3), p (B, T, 3))."""
-        u = self.velocity(self.coords.to_flat(poses(R, p)), c, s)
+    def predict_velocity(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """The tangent [omega_hat, v_hat] (B, T, 6) in data units at poses x (B, T, 4, 4)."""
+        u = self.velocity(self.coords.to_flat(x), c, s)
         if self.config.prediction == "data":
-            x1 = self.coords.from_flat(u)
-            remaining = (1.0 - torch.as_tensor(s, dtype=p.dtype)).clamp_min(self.config.min_remaining)
-            omega = so3_log(R.transpose(-1, -2) @ x1[..., :3, :3]) / remaining
-            return omega, (x1[..., :3, 3] - p) / remaining
-        u = u.reshape(R.shape[0], self.spec.T, 6) / self._metric()
-        return u[..., :3], u[..., 3:]
+            return self.path.velocity_from_x1(x, self.coords.from_flat(u), s, self.config.min_remaining)
+        return u.reshape(x.shape[0], self.spec.T, 6) / self._metric()
 
     def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         cfg: RFMConfig = self.config
@@ -141,29 +110,19 @@ class RiemannianFlowMatching(MotionMethod):
         x0 = self.base_sample(cfg.batch_size, gen)
         s = torch.rand(cfg.batch_size, generator=gen)
         with torch.no_grad():
-            R_s, p_s, omega, v = se3_geodesic(x0[..., :3, :3], x0[..., :3, 3], x1[..., :3, :3], x1[..., :3, 3],
-                                              s[:, None])
-            inp = self.coords.to_flat(poses(R_s, p_s))
+            sample = self.path.sample(x0, x1, s[:, None])
+            inp = self.coords.to_flat(sample.x_s)
             if cfg.prediction == "data":
                 target = self.coords.to_flat(x1)
             else:
-                target = (torch.cat([omega, v], -1) * self._metric()).reshape(cfg.batch_size, -1)
+                target = (sample.dx_s * self._metric()).reshape(cfg.batch_size, -1)
         loss = ((self.velocity(inp, c, s) - target) ** 2).mean()
         return loss, {"flow_matching": loss.detach()}
 
     @torch.no_grad()
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         cfg: RFMConfig = self.config
-        c = repeated_text_vectors(self, texts, n)
-        x = self.base_sample(c.shape[0], generator)
-        R, p = x[..., :3, :3], x[..., :3, 3]
-        h = 1.0 / cfg.ode_steps
-        for k in range(cfg.ode_steps):
-            s = torch.tensor(k * h)
-            omega, v = self.predict_velocity(R, p, c, s)
-            if cfg.solver == "midpoint":
-                R_mid, p_mid = se3_step(R, p, omega, v, 0.5 * h)
-                omega, v = self.predict_velocity(R_mid, p_mid, c, s + 0.5 * h)
-            R, p = se3_step(R, p, omega, v, h)
-        x = poses(R, p)
+        c = self.text_vectors(texts).repeat_interleave(n, dim=0)
+        solver = ODESolver(lambda x, s: self.predict_velocity(x, c, s), step=self.path.step)
+        x = solver.sample(self.base_sample(c.shape[0], generator), method=cfg.solver, steps=cfg.ode_steps)
         return x.reshape(len(texts), n, *x.shape[1:])

@@ -21,11 +21,11 @@ from typing import Any, Sequence
 
 import torch
 
-from mmfp.methods.conditional_decoder import ConditionalDecoder, distinct_embeddings, gaussian_kl, pairwise_scale, sample_pairs
+from mmfp.methods.conditional_decoder import ConditionalDecoder, gaussian_kl, pairwise_scale, sample_pairs
 from mmfp.errors import MMFPError
 from mmfp.core.geometry import trajectory_distance_sq
-from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec, register
-from mmfp.methods.latent_flow import TextEmbedding
+from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
+from mmfp.methods.text_conditioning import TextEmbedding
 from mmfp.core.nets import mlp
 from mmfp.core.representation import TrajectoryCoordinates
 
@@ -50,11 +50,9 @@ class TCVAEConfig(MethodConfig):
             raise MMFPError("tcvae: batch_size must be >= 1")
 
 
-@register
 class TCVAE(MotionMethod):
     name = "tcvae"
     config_cls = TCVAEConfig
-    tasks = ("toy2d", "pouring", "waving")
 
     def __init__(self, config: TCVAEConfig, spec: TaskSpec) -> None:
         super().__init__(config, spec)
@@ -102,7 +100,7 @@ class TCVAE(MotionMethod):
     # ---- generation --------------------------------------------------------------------------
     @torch.no_grad()
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        tau = distinct_embeddings(self, texts, self.h).repeat_interleave(n, dim=0)
+        tau = self.text_vectors(texts, self.h).repeat_interleave(n, dim=0)
         z = torch.randn(len(texts) * n, self.config.latent_dim, generator=generator)
         x = self.decode_with(z, tau)
         return x.reshape(len(texts), n, *x.shape[1:])

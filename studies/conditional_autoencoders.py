@@ -2,31 +2,30 @@
 
 from __future__ import annotations
 
-from mmfp.tuning.study import StudyDefinition, register_study
+from mmfp.tuning.definitions import StudyDefinition, register_study
+from mmfp.tuning.space import Choice, Float, Int, SearchSpace
+
+COMMON = {  # suggested in this order, then the method's own parameter
+    "width": Choice(256, 512),
+    "latent_dim": Int(2, 6),
+    "text_dim": Choice(16, 32, 64, 128),
+    "lr": Float(3e-4, 3e-3, log=True),
+}
+OWN = {"tcvae": {"beta": Float(1e-3, 1.0, log=True)}, "mmp": {"gmm_components": Int(2, 16)}}
+TRIAL_STEPS = 1500
 
 
-def _space(method: str, task: str):
-    def suggest(trial) -> dict:
-        width = trial.suggest_categorical("width", [256, 512])
-        out = {
-            f"methods.{method}.{task}.latent_dim": trial.suggest_int("latent_dim", 2, 6),
-            f"methods.{method}.{task}.text_dim": trial.suggest_categorical("text_dim", [16, 32, 64, 128]),
-            f"methods.{method}.{task}.lr": trial.suggest_float("lr", 3e-4, 3e-3, log=True),
-            f"methods.{method}.{task}.encoder_hidden": [width, 256, 128],
-            f"methods.{method}.{task}.decoder_hidden": [128, 256, width],
-        }
-        if method == "tcvae":
-            out[f"methods.tcvae.{task}.beta"] = trial.suggest_float("beta", 1e-3, 1.0, log=True)
-        else:
-            out[f"methods.mmp.{task}.gmm_components"] = trial.suggest_int("gmm_components", 2, 16)
-        return out
-
-    return suggest
+def space(method: str) -> SearchSpace:
+    keys = {f"methods.{method}.{{task}}.{k}": k for k in ("latent_dim", "text_dim", "lr")}
+    keys[f"methods.{method}.{{task}}.encoder_hidden"] = ("width", 256, 128)
+    keys[f"methods.{method}.{{task}}.decoder_hidden"] = (128, 256, "width")
+    keys.update({f"methods.{method}.{{task}}.{k}": k for k in OWN[method]})
+    return SearchSpace(params={**COMMON, **OWN[method]}, keys=keys)
 
 
 for _method in ("tcvae", "mmp"):
     for _task in ("toy2d", "pouring", "waving"):
         register_study(StudyDefinition(name=f"{_method}-{_task}", task=_task, method=_method,
-                                       suggest=_space(_method, _task),
-                                       budget={f"methods.{_method}.{_task}.steps": 1500}, n_trials=30,
+                                       space=space(_method).for_task(_task),
+                                       budget={f"methods.{_method}.{_task}.steps": TRIAL_STEPS}, n_trials=30,
                                        prune_monitor="val/recon"))  # val/loss weighs in beta / the latent terms

@@ -6,12 +6,13 @@ import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+os.environ.pop("MMFP_PROFILE", None)  # the tests choose their own profile (tiny_params_file)
 
 from mmfp.config import REPO_ROOT, load_params  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def params() -> dict:
+def params():
     return load_params(REPO_ROOT / "params.yaml")
 
 
@@ -29,41 +30,36 @@ def pouring(params):
     return tasks.load("pouring", params)
 
 
-def tiny_params_file(tmp_dir, steps: int = 30) -> "Path":
-    """A params.yaml in ``tmp_dir`` with tiny budgets (everything it writes stays in tmp_dir)."""
+TINY_PROFILE = "tiny"  # configs/profiles/tiny.yaml: tiny widths and budgets
+
+
+def tiny_params_file(tmp_dir, steps: int | None = None) -> "Path":
+    """A params.yaml in ``tmp_dir`` that composes as the repository's under the ``tiny`` profile (everything
+    it writes stays in tmp_dir): a copy of params.yaml with ``profile: tiny`` and absolute pouring data and
+    text cache paths, beside a copy of ``configs/`` (the tuned layers and the profiles). ``steps`` replaces the
+    profile's training budget (manifold and every method block)."""
+    import shutil
     from pathlib import Path
 
     import yaml
 
-    from mmfp.config import resolve_path
+    from mmfp.config import apply_overrides, resolve_path
 
+    tmp = Path(tmp_dir)
+    shutil.copytree(REPO_ROOT / "configs", tmp / "configs", dirs_exist_ok=True)
     src = load_params(REPO_ROOT / "params.yaml")
+    data_dir = Path(os.environ.get("MMFP_POURING_DIR") or resolve_path(src, src["tasks"]["pouring"]["data_dir"])).resolve()
     raw = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
-    raw["tasks"]["pouring"]["data_dir"] = str(
-        Path(os.environ.get("MMFP_POURING_DIR") or resolve_path(src, src["tasks"]["pouring"]["data_dir"])).resolve()
-    )
-    raw["text"]["cache_dir"] = str(REPO_ROOT / ".cache" / "text_embeddings")  # shared, read-mostly cache
-    for group in ("manifold",):
-        raw[group]["default"].update({"steps": steps, "steps_per_epoch": 10, "encoder_hidden": [32], "decoder_hidden": [32]})
-    for name, node in raw["methods"].items():
-        node["default"].update({"steps": steps, "steps_per_epoch": 10})
-        if "velocity_hidden" in node["default"]:
-            node["default"].update({"velocity_hidden": [32, 32], "text_hidden": [16], "ode_steps": 4})
-        if "encoder_hidden" in node["default"]:
-            node["default"].update({"encoder_hidden": [32], "decoder_hidden": [32], "text_hidden": [16]})
-        for block in node.values():  # task blocks may set their own budget and widths (applied study bests)
-            if isinstance(block, dict) and "steps" in block:
-                block["steps"] = steps
-            if isinstance(block, dict) and block is not node["default"]:
-                for key in ("velocity_hidden", "encoder_hidden", "decoder_hidden", "hidden"):
-                    if key in block:
-                        block[key] = [32] * min(len(block[key]), 2)
-        for key, small in {"hidden": [32, 32], "diffusion_steps": 10}.items():  # ddpm
-            if key in node["default"]:
-                node["default"][key] = small
-    raw["evaluation"].update({"n_samples": 8})
-    raw["evaluation"]["classifier"].update({"steps": 20, "n_test": 50})
-    p = Path(tmp_dir) / "params.yaml"
+    apply_overrides(raw, {"profile": TINY_PROFILE, "tasks.pouring.data_dir": str(data_dir),
+                          "text.cache_dir": str(REPO_ROOT / ".cache" / "text_embeddings")},  # shared, read-mostly cache
+                    "tests/conftest.py")
+    if steps is not None:
+        profile = tmp / "configs" / "profiles" / f"{TINY_PROFILE}.yaml"
+        layer = yaml.safe_load(profile.read_text())
+        layer["manifold"]["*"]["steps"] = steps  # the literal "*" blocks of the profile
+        layer["methods"]["*"]["*"]["steps"] = steps
+        profile.write_text(yaml.safe_dump(layer, sort_keys=False))
+    p = tmp / "params.yaml"
     p.write_text(yaml.safe_dump(raw, sort_keys=False))
     return p
 

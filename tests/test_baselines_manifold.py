@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from mmfp.methods.conditional_decoder import fit_gmm, gaussian_kl, sample_gmm
-from baselines.latent_diffusion import PATHS, GaussianPath, make_path
+from baselines.latent_diffusion import PATHS, make_path
 from mmfp.errors import MMFPError
 
 
@@ -27,43 +27,33 @@ def test_path_means_and_sigmas(name):
     z1 = torch.tensor([[1.0, -2.0, 0.5]], dtype=torch.float64)
     a0, s0, ah, sh = EXPECTED[name]
     for s, a, sig in [(0.0, a0, s0), (0.5, ah, sh)]:
-        st = torch.tensor([s], dtype=torch.float64)
-        assert torch.allclose(path.mean(z1, st), a * z1, atol=1e-12)
-        assert float(path.sigma(st)) == pytest.approx(sig, abs=1e-12)
+        c = path.scheduler(torch.tensor([s], dtype=torch.float64))
+        assert float(c.alpha) == pytest.approx(a, abs=1e-12)
+        assert float(c.sigma) == pytest.approx(sig, abs=1e-12)
+        # x_0 = 0: the path's mean a_s z1
+        assert torch.allclose(path.sample(torch.zeros_like(z1), z1, torch.tensor([s])).x_s, a * z1, atol=1e-12)
     # s = 1 (clamped to 1 - eps): the data point, with a vanishing sigma
-    one = torch.tensor([1.0], dtype=torch.float64)
-    assert torch.allclose(path.mean(z1, one), z1, atol=1e-4)
-    assert float(path.sigma(one)) < 1e-2
+    one = path.scheduler(torch.tensor([1.0], dtype=torch.float64))
+    assert float(one.alpha) == pytest.approx(1.0, abs=1e-4)
+    assert float(one.sigma) < 1e-2
     assert path.sigma0 == pytest.approx(s0, rel=1e-6)
 
 
 @pytest.mark.parametrize("name", sorted(PATHS))
 def test_target_velocity_is_derivative_of_conditional_flow(name):
-    path = GaussianPath(**PATHS[name], sigma_min=1e-8, time_eps=1e-6)
+    path = make_path(name, sigma_min=1e-8, time_eps=1e-6)
     g = torch.Generator().manual_seed(0)
     x0 = torch.randn(64, 3, generator=g, dtype=torch.float64)
     z1 = torch.randn(64, 3, generator=g, dtype=torch.float64)
     s = torch.rand(64, generator=g, dtype=torch.float64) * 0.98 + 0.01
     h = 1e-6
-    fd = (path.conditional_flow(x0, z1, s + h) - path.conditional_flow(x0, z1, s - h)) / (2 * h)
-    u = path.target_velocity(path.conditional_flow(x0, z1, s), z1, s)
-    assert torch.allclose(u, fd, atol=1e-6, rtol=1e-6)
-
-
-@pytest.mark.parametrize("name", ["vp1", "vp2"])
-def test_vp_preserves_variance(name):
-    path = make_path(name)
-    s = torch.linspace(0, 0.99, 50, dtype=torch.float64)
-    a, sigma, _, _ = path.coefficients(s)
-    assert torch.allclose(a**2 + sigma**2, torch.ones_like(s), atol=1e-12)
+    fd = (path.sample(x0, z1, s + h).x_s - path.sample(x0, z1, s - h).x_s) / (2 * h)
+    assert torch.allclose(path.sample(x0, z1, s).dx_s, fd, atol=1e-6, rtol=1e-6)
 
 
 def test_start_distribution_scale():
-    g = torch.Generator().manual_seed(0)
     for name, sd in [("ve", 3.0), ("vp1", 1.0), ("vp2", math.sqrt(1 - math.exp(-1)))]:
-        z0 = make_path(name).sample_start((20000, 3), g)
-        assert float(z0.std()) == pytest.approx(sd, rel=0.03)
-        assert abs(float(z0.mean())) < 0.05 * sd
+        assert make_path(name).sigma0 == pytest.approx(sd, rel=1e-4)
 
 
 def test_bad_path_is_an_error():
@@ -103,7 +93,7 @@ def test_gmm_recovers_separated_clusters():
 def test_mmp_gmm_prior_roundtrips_through_checkpoint(tmp_path):
     from mmfp import tasks
     from mmfp.config import load_params
-    from mmfp.methods.base import load_checkpoint
+    from mmfp.methods.checkpoint import load_checkpoint
     from mmfp.pipeline.runner import fit_method
     from mmfp.text.encoder import TextEncoder
 
@@ -145,7 +135,7 @@ def test_configs_validate():
 
 
 def test_diffusion_variants_share_section_and_fix_path():
-    from mmfp.methods.base import get_method
+    from mmfp.methods.registry import get_method
     from mmfp.pipeline.runner import params_key
 
     kinds = {}

@@ -11,10 +11,11 @@ from torch import nn
 
 from baselines.ddpm import DDPM, DDPMConfig, beta_schedule, posterior_mean, predict_x0, q_sample, schedule_terms
 from baselines.fm import FlowMatching, FMConfig
-from baselines.rfm import RFMConfig, RiemannianFlowMatching, poses, se3_geodesic, se3_step
+from baselines.rfm import RFMConfig, RiemannianFlowMatching
 from mmfp.errors import MMFPError
 from mmfp.core.geometry import hat, so3_log
 from mmfp.methods.base import TaskSpec
+from mmfp.methods.paths import GeodesicSE3Path, poses
 
 
 class FakeEncoder:
@@ -166,6 +167,12 @@ def test_fm_loss_regresses_the_straight_path_target():
 
 
 # ---- RFM -------------------------------------------------------------------------------------
+def se3_geodesic(R0, p0, R1, p1, s):
+    """(R_s, p_s, omega, v) of GeodesicSE3Path between (R0, p0) and (R1, p1)."""
+    out = GeodesicSE3Path().sample(poses(R0, p0), poses(R1, p1), s)
+    return out.x_s[..., :3, :3], out.x_s[..., :3, 3], out.dx_s[..., :3], out.dx_s[..., 3:]
+
+
 def test_se3_geodesic_endpoints_pin_and_constant_speed():
     rng = np.random.default_rng(0)
     R0, R1 = random_rotations(8, rng), random_rotations(8, rng)
@@ -201,8 +208,8 @@ def test_se3_geodesic_velocity_is_finite_difference():
         assert torch.allclose((Rb - Ra) / h, Ra @ hat(w), atol=1e-5)  # dR/ds = R_s [omega]_x
         assert torch.allclose((pb - pa) / h, v, atol=1e-6)
     # a full Euler step along the velocity lands on the end point
-    R, p = se3_step(R0, p0, w, v, 1.0)
-    assert torch.allclose(R, R1, atol=1e-8) and torch.allclose(p, p1)
+    x = GeodesicSE3Path.step(poses(R0, p0), torch.cat([w, v], -1), 1.0)
+    assert torch.allclose(x, poses(R1, p1), atol=1e-8)
 
 
 class OracleVelocity(nn.Module):

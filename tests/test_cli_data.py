@@ -41,19 +41,26 @@ def test_console_script_installed():
 
 
 def test_override_may_set_a_task_block_key_that_default_has():
-    from mmfp.config import apply_override, load_params
+    from mmfp.config import apply_overrides, load_params
     from mmfp.errors import MMFPError
     from mmfp.pipeline.runner import method_config
 
     params = load_params()
     params["manifold"].pop("waving", None)  # as in a params.yaml without a waving block
     params["methods"]["mmfp"]["waving"] = {"steps": 100}
-    apply_override(params, "manifold.waving.latent_dim=6")  # creates the waving block
-    apply_override(params, "methods.mmfp.waving.text_dim=7")  # adds a key to the existing block
+    apply_overrides(params, ["manifold.waving.latent_dim=6"])  # creates the waving block
+    apply_overrides(params, ["methods.mmfp.waving.text_dim=7"])  # adds a key to the existing block
     assert params["manifold"]["waving"] == {"latent_dim": 6}
     assert params["methods"]["mmfp"]["waving"] == {"steps": 100, "text_dim": 7}
     assert method_config(params, "mmfp", "waving").text_dim == 7
     assert method_config(params, "mmfp", "waving").gamma == params["methods"]["mmfp"]["default"]["gamma"]
     for bad in ("manifold.waving.latent_dims=6", "methods.mmfp.default.gama=1", "nosection.waving.x=1"):
         with pytest.raises(MMFPError, match="unknown params key"):
-            apply_override(params, bad)
+            apply_overrides(params, [bad])
+
+
+def test_set_accepts_wildcards_and_profiles(tmp_path, capsys):
+    storage = ["--storage", f"sqlite:///{tmp_path / 'o.db'}"]  # a command that only loads params
+    assert main(["study", "list", *storage, "--set", "methods.*.*.steps=300", "--set", "profile=quick"]) == 0
+    assert main(["study", "list", *storage, "--set", "methods.*.*.stepz=3"]) == 2
+    assert "matches no section" in capsys.readouterr().err

@@ -108,10 +108,11 @@ def test_texts_file_unknown_attribute_value(trained, capsys, tmp_path):
 def test_artifacts_sit_beside_the_sqlite_store(tmp_path, monkeypatch):
     """A process whose params folder differs from the store's (a git worktree sharing the repo's mlflow.db
     through $MLFLOW_TRACKING_URI) must not create experiments whose artifacts live in its own folder."""
+    from mmfp.config import Params
     from mmfp.pipeline import tracking
 
     store = tmp_path / "repo" / "mlflow.db"
-    params = {"_params_dir": str(tmp_path / "worktree"), "mlflow": {"artifact_root": "mlartifacts"}}
+    params = Params({"mlflow": {"artifact_root": "mlartifacts"}}, root=tmp_path / "worktree")
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{store}")
     assert tracking.artifact_root(params) == tmp_path / "repo" / "mlartifacts"
     monkeypatch.delenv("MLFLOW_TRACKING_URI")

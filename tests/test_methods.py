@@ -6,11 +6,13 @@ import pytest
 import torch
 
 from mmfp import tasks
-from mmfp.methods.base import get_method, load_checkpoint, method_names
+from mmfp.methods.checkpoint import load_checkpoint
+from mmfp.methods.registry import get_method, method_names
 from mmfp.pipeline.runner import fit_manifold, fit_method, method_config
 from mmfp.text.encoder import TextEncoder
 
-CASES = [(m, t) for m in method_names() for t in get_method(m).tasks]
+SPACE_KIND = {"toy2d": "euclidean", "pouring": "SE3", "waving": "euclidean"}
+CASES = [(m, t) for m in method_names() for t in SPACE_KIND if SPACE_KIND[t] in get_method(m).spaces]
 
 
 def _build(tiny, encoder, method, task):

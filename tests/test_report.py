@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from mmfp.cli import main
+from mmfp import tasks
 from mmfp.reporting.tables import CSV_HEADER, collect_from_files, summarise
 
 ACC = {"style": 0.9, "direction": 0.8, "both": 0.7}
@@ -36,7 +37,7 @@ def metrics_dir(tmp_path):
 
 def test_summary_means_stds_and_paper(metrics_dir):
     df = collect_from_files(sorted(metrics_dir.glob("pouring/*/seed*.json")))
-    s = summarise(df, "pouring")
+    s = summarise(df, tasks.get_task("pouring"))
     assert list(s.columns) == CSV_HEADER
     row = s[(s.method == "mmfp") & (s.metric == "mmd") & (s.column == "level 3")].iloc[0]
     assert row["mean"] == pytest.approx(0.31) and row["std"] == pytest.approx(0.01) and row["n_seeds"] == 2

@@ -7,9 +7,11 @@ import json
 import optuna
 import pytest
 
-from mmfp.config import load_params
-from mmfp.tuning.study import (StudyDefinition, get_study, optimize, register_study, sampler_seed, study_names,
-                        validation_split)
+from mmfp.config import REPO_ROOT, load_params
+from mmfp.tuning.definitions import StudyDefinition, get_study, register_study, study_names
+from mmfp.tuning.objective import trial_params, validation_split
+from mmfp.tuning.orchestration import best_record, optimize
+from mmfp.tuning.storage import sampler_seed
 
 
 def _suggest(trial):
@@ -31,6 +33,42 @@ def test_definitions_cover_every_task_for_mmfp_and_each_family():
                                      "gamma": 1.0, "flow_lr": 1e-3, "velocity_width": 256})
     values = get_study("mmfp-pouring").suggest(trial)
     assert values["manifold.pouring.latent_dim"] == 3 and values["methods.mmfp.pouring.velocity_hidden"] == [256] * 3
+    assert get_study("mmfp-pouring").replay(trial.params) == values  # search spaces are data: replay needs no trial
+    ddpm = get_study("ddpm-waving").replay({"width": 512, "depth": 4, "lr": 2e-3, "diffusion_steps": 100})
+    assert ddpm == {"methods.ddpm.waving.hidden": [512] * 4, "methods.ddpm.waving.lr": 2e-3,
+                    "methods.ddpm.waving.diffusion_steps": 100}
+
+
+def test_recorded_best_trials_replay_to_their_records(tmp_path):
+    """Each studies/best/NAME.yaml is what its study's best trial (in the journal kept in git) gives today."""
+    import shutil
+
+    import yaml
+
+    from mmfp.tuning.storage import storage_for
+
+    journal = tmp_path / "optuna.journal"
+    shutil.copy(REPO_ROOT / "studies" / "optuna.journal", journal)
+    storage = storage_for(f"journal:{journal}")
+    records = sorted((REPO_ROOT / "studies" / "best").glob("*.yaml"))
+    assert len(records) >= 15
+    for f in records:
+        record = yaml.safe_load(f.read_text())
+        defn = get_study(record["study"])
+        trial = next(t for t in optuna.load_study(study_name=defn.name, storage=storage).trials
+                     if t.number == record["trial"])
+        assert best_record(defn, trial) == record, f.name
+
+
+def test_trial_params_layer_budget_then_set_then_trial_values(params):
+    defn = StudyDefinition(name="test-layers", task="toy2d", method="mmfp", suggest=_suggest,
+                           budget={"methods.mmfp.toy2d.steps": 3000, "manifold.toy2d.steps": 1200})
+    p = trial_params(defn, params, {"methods.mmfp.toy2d.gamma": 0.5}, ["manifold.toy2d.steps=30"])
+    assert p["methods"]["mmfp"]["toy2d"]["steps"] == 3000 and p["manifold"]["toy2d"]["steps"] == 30
+    assert p["methods"]["mmfp"]["toy2d"]["gamma"] == 0.5 and p.root == params.root
+    assert "gamma" not in params["methods"]["mmfp"]["toy2d"]  # the base is not touched
+    with pytest.raises(Exception, match="unknown params key 'manifold.toy2d.stepz'"):
+        trial_params(defn, params, {}, ["manifold.toy2d.stepz=30"])
 
 
 def test_sampler_seed_is_the_studys_when_fresh_and_differs_per_resume_and_worker():
@@ -108,12 +146,14 @@ def test_pruning_reports_the_monitored_metric_per_latent_dim_and_prunes():
 
     import torch
 
-    from mmfp.tuning.study import lookup, pruning_callback
+    from mmfp.config import get_value
+    from mmfp.tuning.objective import pruning_callback
 
     params = {"manifold": {"default": {"latent_dim": 3}, "waving": {"latent_dim": 6}, "pouring": {}}}
-    assert lookup(params, "manifold.waving.latent_dim") == 6 and lookup(params, "manifold.pouring.latent_dim") == 3
+    assert get_value(params, "manifold.waving.latent_dim") == 6 and get_value(params, "manifold.pouring.latent_dim") == 3
+    assert get_value(params, "manifold.toy2d.latent_dim") == 3  # no block at all: the default's, as merged_section
     with pytest.raises(Exception, match="no key"):
-        lookup(params, "methods.mmfp.waving.gamma")
+        get_value(params, "methods.mmfp.waving.gamma")
     reported = []
     trial = SimpleNamespace(report=lambda v, step: reported.append((v, step)), should_prune=lambda: len(reported) > 1)
     cb = pruning_callback(trial, "val/flow_matching", divide_by=6.0)
@@ -144,22 +184,3 @@ def test_bad_storage_url_is_one_line_error(tiny_params, url, message, capsys):
     assert main(["study", "list", "--storage", url, "--params", str(tiny_params)]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
-
-
-def test_apply_overrides_writes_values_and_keeps_the_rest_of_params(tmp_path):
-    import yaml
-
-    from mmfp.cli import _apply_overrides
-
-    text = ("# top comment\nmethods:\n  tcvae:\n    default: {lr: 1.0e-3}\n    toy2d: {}                # four passages\n"
-            "    pouring: {steps: 2000}   # keep me\n  untouched: [1, 2, 3]   # a long line " + "x" * 100 + "\n")
-    path = tmp_path / "params.yaml"
-    path.write_text(text)
-    _apply_overrides(path, {"methods.tcvae.toy2d.encoder_hidden": [256, 128], "methods.tcvae.toy2d.lr": 0.002,
-                            "methods.tcvae.pouring.beta": 0.3})
-    out = path.read_text()
-    assert yaml.safe_load(out)["methods"]["tcvae"] == {"default": {"lr": 1e-3}, "toy2d": {"encoder_hidden": [256, 128], "lr": 0.002},
-                                                      "pouring": {"steps": 2000, "beta": 0.3}}
-    assert "    toy2d: {encoder_hidden: [256, 128], lr: 0.002}" in out  # one flow-style line
-    assert "# top comment" in out and "# keep me" in out and ("x" * 100) in out
-    assert out.splitlines()[-1] == text.splitlines()[-1]  # untouched lines are not re-wrapped

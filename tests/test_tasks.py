@@ -117,3 +117,26 @@ def test_pouring_rotations_and_levels(pouring):
     assert len(pouring.texts_of_level(1)) == 2
     for s in level3:
         assert len(pouring.demos_matching(s.attributes)) == 1
+
+
+def test_task_objects_answer_what_evaluation_and_reports_ask(params):
+    expected = {"toy2d": (["path", "passage"], [1, 2], False, ()),
+                "pouring": (["style", "direction", "both"], [1, 2, 3], True, ("ik_feasible",)),
+                "waving": (["direction", "style", "both"], [1, 2, 3], True, ())}
+    for name, (columns, levels, classifier, extra) in expected.items():
+        task = tasks.get_task(name, params)
+        assert task.name == name and task.accuracy_columns() == columns and task.levels() == levels
+        assert task.uses_classifier is classifier
+        assert tuple(k for k, _ in task.extra_columns) == extra
+    assert tasks.task_names(params)[:3] == ["toy2d", "pouring", "waving"]
+
+
+def test_loaded_data_knows_its_task_and_scorer(toy2d):
+    scorer = toy2d.task.scorer(toy2d)
+    hits = scorer.correct(toy2d.trajectories[:5], {"passage": toy2d.attributes[0]["passage"]})
+    assert hits["path"].all() and hits["passage"].all()
+
+
+def test_unknown_task_names_the_import_command(params):
+    with pytest.raises(MMFPError, match="mmfp task import"):
+        tasks.check_task_name("kitchen", params)

@@ -1,4 +1,5 @@
-"""Attribute classifiers for the accuracy columns (pouring: style, direction; waving: direction, style).
+"""Attribute classifiers for the accuracy columns of every task that has no geometric scorer
+(pouring: style, direction; waving: direction, style; a user's own task: its attributes).
 
 Trained on the demonstrations with augmentation (Gaussian noise, random monotone time warps, small
 constant offsets, small amplitude scaling) on per-step features: SE(3) local coordinates around the
@@ -106,31 +107,74 @@ class AttributeClassifier(nn.Module):
         return {k: [self.attribute_values[k][i] for i in head(f).argmax(-1).tolist()] for k, head in self.heads.items()}
 
 
-def data_fingerprint(data) -> str:
-    """Hash of the demonstrations and their attributes: a cached classifier must match the data."""
-    import hashlib
-    import json
-
-    h = hashlib.sha256(data.trajectories.numpy().tobytes())
-    h.update(json.dumps(data.attributes, sort_keys=True).encode())
-    return h.hexdigest()[:16]
-
-
 def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeClassifier, dict[str, float]]:
-    """A task's classifier from ``path`` if it was trained with the same config, else train and save it."""
+    """A task's classifier from ``path`` if it was trained with the same config and data, else train and save it.
+
+    The file is read with ``weights_only=True`` (no code runs on load); an unreadable or foreign file is
+    retrained over, atomically."""
     clf = AttributeClassifier(data.space, data.horizon, tuple(data.trajectories.shape[2:]), data.attribute_values, cfg)
-    fingerprint = data_fingerprint(data)
-    if path.exists():
-        blob = torch.load(path, map_location="cpu", weights_only=False)
-        if blob["config"] == asdict(cfg) and blob.get("data") == fingerprint:
+    fingerprint = data.fingerprint()
+    if path.is_file():
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception:  # noqa: BLE001 - a corrupt or unsafe file is retrained over
+            blob = None
+        if isinstance(blob, dict) and blob.get("config") == asdict(cfg) and blob.get("data") == fingerprint:
             clf.load_state_dict(blob["state_dict"])
             clf.eval()
-            return clf, blob["test_accuracy"]
+            return clf, dict(blob["test_accuracy"])
     acc = clf.fit(data.trajectories, data.attributes)
     clf.eval()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    torch.save({"config": asdict(cfg), "data": fingerprint, "n_demos": data.n_demos, "state_dict": clf.state_dict(),
-                "test_accuracy": acc}, tmp)
+    torch.save({"kind": "classifier", "task": data.name, "config": asdict(cfg), "data": fingerprint,
+                "n_demos": data.n_demos, "state_dict": clf.state_dict(), "test_accuracy": acc}, tmp)
     tmp.replace(path)
     return clf, acc
+
+
+def classifier_config(params) -> ClassifierConfig:
+    raw = dict(params.get("evaluation", {}).get("classifier", {}))
+    return ClassifierConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
+
+
+def classifier_path(params, task_name: str) -> Path:
+    from mmfp.config import resolve_path
+
+    folder = resolve_path(params, params.get("evaluation", {}).get("classifier_dir", "artifacts/classifiers"))
+    return folder / f"{task_name}.pt"
+
+
+class ClassifierScorer:
+    """Accuracy by attribute classifiers: per named attribute, and ``joint`` (e.g. "both") for texts that
+    name every attribute."""
+
+    def __init__(self, data, params, joint: str | None, path: Path | None = None) -> None:
+        self.attribute_values = data.attribute_values
+        self.joint = joint
+        self.classifier, self.classifier_accuracy = load_or_train(data, classifier_config(params),
+                                                                  path or classifier_path(params, data.name))
+
+    def correct(self, x: torch.Tensor, attributes: dict[str, str]):
+        import numpy as np
+
+        pred = self.classifier.predict(x)
+        out = {k: np.array([p == v for p in pred[k]]) for k, v in attributes.items()}
+        if self.joint and len(attributes) == len(self.attribute_values):
+            out[self.joint] = np.logical_and.reduce([out[k] for k in attributes])
+        return out
+
+
+def prepare_scorer(data, params, out: Path) -> dict:
+    """Train (or reuse) the task's classifiers into ``out``; a task scored geometrically gets a small
+    weights-only record instead, so that every task has one scorer file (a DVC output)."""
+    task = data.task
+    if task.uses_classifier:
+        _, acc = load_or_train(data, classifier_config(params), out)
+        return {"task": data.name, "scorer": "classifier", "held_out_augmented_accuracy": acc, "checkpoint": str(out)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    torch.save({"kind": "geometric", "task": data.name, "data": data.fingerprint(),
+                "accuracy_columns": task.accuracy_columns()}, tmp)
+    tmp.replace(out)
+    return {"task": data.name, "scorer": "geometric", "accuracy_columns": task.accuracy_columns(), "checkpoint": str(out)}

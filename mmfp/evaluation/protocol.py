@@ -3,8 +3,9 @@
 For each text: ``n_samples`` samples; biased MMD^2 against the demos annotated with that text, Gaussian
 kernel exp(-d^2 / h) with h the mean pairwise d^2 among all the task's demos. Levels average over texts;
 robust MMD samples from the held-out paraphrases of each training text instead. Accuracy: the share of
-samples whose predicted attribute equals the text's (classifiers for pouring/waving; geometric checks
-for toy2d: path valid over all samples, passage over the texts that name one).
+samples whose attributes are right, decided by the task's scorer (attribute classifiers trained on the
+demonstrations, or geometric checks such as toy2d's path validity); extra task metrics (pouring: robot
+feasibility) come from the task too. Nothing here depends on which task it is.
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mmfp.evaluation.classifiers import ClassifierConfig, load_or_train
-from mmfp.config import resolve_path
 from mmfp.errors import MMFPError
 from mmfp.evaluation.metrics import bandwidth, jerk, mmd2
 from mmfp.tasks.base import TaskData
@@ -48,8 +47,7 @@ class EvalResult:
     sample_ms: float
     per_text: list[dict[str, Any]] = field(default_factory=list)
     classifier_accuracy: dict[str, float] = field(default_factory=dict)
-    ik_feasible: float | None = None
-    ik_feasible_demos: float | None = None
+    extra: dict[str, float | None] = field(default_factory=dict)  # task-specific (pouring: ik_feasible...)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -59,14 +57,9 @@ class EvalResult:
             "jerk": self.jerk,
             "sample_ms": self.sample_ms,
             "classifier_accuracy": self.classifier_accuracy,
-            "ik_feasible": self.ik_feasible,
-            "ik_feasible_demos": self.ik_feasible_demos,
+            **self.extra,
             "per_text": self.per_text,
         }
-
-
-ACCURACY_NAMES = {"toy2d": ("path", "passage"), "pouring": ("style", "direction", "both"),
-                  "waving": ("direction", "style", "both")}
 
 
 def protocol_texts(data: TaskData) -> list[EvalText]:
@@ -107,36 +100,6 @@ def texts_from_file(path: Path, data: TaskData) -> list[EvalText]:
     return out
 
 
-class Scorer:
-    """Accuracy of samples for one task (classifier or geometric checks)."""
-
-    def __init__(self, data: TaskData, params: dict[str, Any]) -> None:
-        self.data = data
-        self.classifier = None
-        self.classifier_accuracy: dict[str, float] = {}
-        if data.name != "toy2d":
-            ev = params.get("evaluation", {})
-            raw = dict(ev.get("classifier", {}))
-            cfg = ClassifierConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
-            folder = resolve_path(params, ev.get("classifier_dir", "artifacts/classifiers"))
-            self.classifier, self.classifier_accuracy = load_or_train(data, cfg, folder / f"{data.name}.pt")
-
-    def correct(self, x: torch.Tensor, attributes: dict[str, str]) -> dict[str, np.ndarray]:
-        """Per sample, whether each named attribute is right (toy2d also 'path' validity)."""
-        if self.data.name == "toy2d":
-            geo = self.data.meta["geometry"]
-            xn = x.numpy()
-            out = {"path": geo.is_valid_path(xn)}
-            if "passage" in attributes:
-                out["passage"] = geo.passage_of(xn) == attributes["passage"]
-            return out
-        pred = self.classifier.predict(x)
-        out = {k: np.array([p == v for p in pred[k]]) for k, v in attributes.items()}
-        if len(attributes) == len(self.data.attribute_values):
-            out["both"] = np.logical_and.reduce([out[k] for k in attributes])
-        return out
-
-
 def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[EvalText] | None = None,
              n_samples: int | None = None, seed: int | None = None, progress: bool = True) -> EvalResult:
     """Run the protocol (or score ``texts``) for a trained method."""
@@ -145,15 +108,11 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
     gen = torch.Generator().manual_seed(int(seed if seed is not None else ev.get("seed", 12345)))
     items = list(texts) if texts is not None else protocol_texts(data)
     h = bandwidth(data.trajectories, data.space)
-    scorer = Scorer(data, params)
+    task = data.task
+    scorer = task.scorer(data)
     per_text, jerks, times = [], [], []
     hits: dict[str, list[np.ndarray]] = {}
-    ik_samples: list[torch.Tensor] = []
-    ik_cfg = None
-    if data.name == "pouring" and "ik" in params:
-        from mmfp.tasks.pouring_ik import IKConfig
-
-        ik_cfg = IKConfig.from_params(params["ik"])
+    seen_samples: list[tuple[EvalText, torch.Tensor]] = []
     for item in tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False):
         t0 = time.perf_counter()
         x = model.sample([item.text], n, gen)[0]
@@ -169,16 +128,9 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
                 hits.setdefault(k, []).append(v)
                 row[f"acc_{k}"] = float(v.mean())
             jerks.append(jerk(x, data.space))
-            if ik_cfg is not None and item.level == 3:
-                ik_samples.append(x[: ik_cfg.samples_per_text])
+            seen_samples.append((item, x))
         per_text.append(row)
-    ik_feasible = ik_demos = None
-    if ik_cfg is not None and ik_samples:
-        from mmfp.tasks.pouring_ik import PandaIK
-
-        solver = PandaIK(ik_cfg)
-        ik_feasible = solver.feasible_fraction(torch.cat(ik_samples).numpy())
-        ik_demos = solver.feasible_fraction(data.trajectories.numpy())
+    extra = task.extra_metrics(data, seen_samples)
 
     def by_level(group: str) -> dict[str, float]:
         levels = sorted({r["level"] for r in per_text if r["group"] == group})
@@ -186,8 +138,7 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
                 for lv in levels}
 
     accuracy = {k: float(np.concatenate(v).mean()) for k, v in hits.items()}
-    order = ACCURACY_NAMES[data.name]
-    accuracy = {k: accuracy[k] for k in order if k in accuracy}
+    accuracy = {k: accuracy[k] for k in task.accuracy_columns() if k in accuracy}
     return EvalResult(
         mmd=by_level("seen"),
         robust_mmd=by_level("robust"),
@@ -196,6 +147,5 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         sample_ms=1000.0 * float(np.median(times)),
         per_text=per_text,
         classifier_accuracy=scorer.classifier_accuracy,
-        ik_feasible=ik_feasible,
-        ik_feasible_demos=ik_demos,
+        extra=extra,
     )

@@ -9,15 +9,21 @@ each distinct text is encoded once per call.
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Sequence
 
 import lightning as L
 import torch
 
+from mmfp.config.typed import from_mapping
 from mmfp.errors import MMFPError
+from mmfp.methods.text_conditioning import encode_distinct
+
+
+def space_kind(space: str) -> str:
+    """``"SE3"`` for SE(3) trajectories, ``"euclidean"`` for every R^n space (``"R2"``, ``"R7"``...)."""
+    return "SE3" if space == "SE3" else "euclidean"
 
 
 @dataclass(frozen=True)
@@ -25,10 +31,15 @@ class TaskSpec:
     """What a method needs to know about a task: horizon, configuration space, text vector size."""
 
     name: str
-    space: str  # "R2" | "SE3" | "R7"
+    space: str  # "R<n>" (e.g. "R2", "R7") or "SE3"
     T: int
     q_shape: tuple[int, ...]
     text_dim: int
+
+    @property
+    def space_kind(self) -> str:
+        """``"SE3"`` or ``"euclidean"`` (every R^n space)."""
+        return space_kind(self.space)
 
     @classmethod
     def from_task(cls, data, text_dim: int) -> "TaskSpec":
@@ -52,41 +63,8 @@ class MethodConfig:
 
     @classmethod
     def from_dict(cls, raw: dict[str, Any]) -> "MethodConfig":
-        """Build from a params section; unknown keys are an error naming them."""
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(raw) - names)
-        if unknown:
-            raise MMFPError(f"{cls.__name__}: unknown params keys {unknown}; valid keys: {sorted(names)}")
-        import typing
-
-        hints = typing.get_type_hints(cls)
-        kwargs = {}
-        for f in fields(cls):
-            if f.name in raw:
-                kwargs[f.name] = _coerce(cls.__name__, f.name, raw[f.name], hints.get(f.name))
-        return cls(**kwargs)
-
-
-def _coerce(owner: str, key: str, value: Any, hint: Any) -> Any:
-    """Convert a params value to the field's type (YAML reads 1e-4 as a string), or fail naming the key."""
-    try:
-        if hint is float:
-            return float(value)
-        if hint is int and not isinstance(value, bool):
-            if isinstance(value, float) and not value.is_integer():
-                raise ValueError
-            return int(value)
-        if hint is bool:
-            if isinstance(value, bool):
-                return value
-            raise ValueError
-        if hint is str:
-            return str(value)
-        if isinstance(value, list):
-            return tuple(value)
-        return value
-    except (TypeError, ValueError):
-        raise MMFPError(f"{owner}.{key}: {value!r} is not a valid {getattr(hint, '__name__', hint)}") from None
+        """Build from a params section; unknown keys are an error naming them (see mmfp.config.typed)."""
+        return from_mapping(cls, raw)
 
 
 class LossModule(L.LightningModule):
@@ -162,7 +140,8 @@ class LossModule(L.LightningModule):
 class MotionMethod(LossModule):
     """Base class of MMFP and every baseline: a text-conditioned trajectory generator."""
 
-    tasks: ClassVar[tuple[str, ...]] = ("toy2d", "pouring", "waving")
+    # configuration spaces the method can model: "euclidean" (R^n) and/or "SE3"
+    spaces: ClassVar[tuple[str, ...]] = ("euclidean", "SE3")
     needs_manifold: ClassVar[bool] = False  # two-stage methods reuse a trained motion manifold
     params_section: ClassVar[str | None] = None  # methods.<section> in params.yaml; default: name
 
@@ -174,11 +153,17 @@ class MotionMethod(LossModule):
         self._text_encoder = encoder
         return self
 
-    def text_vectors(self, texts: Sequence[str]) -> torch.Tensor:
-        """Sentence-BERT vectors (len(texts), text_dim); each distinct text encoded once."""
+    def text_vectors(self, texts: Sequence[str], embed: torch.nn.Module | None = None) -> torch.Tensor:
+        """Sentence-BERT vectors c (len(texts), text_dim), or embed(c) (len(texts), p) for a text network
+        ``embed``; each distinct text is encoded (and embedded) once."""
         if self._text_encoder is None:
             raise MMFPError("no text encoder attached: call attach_text_encoder(TextEncoder(...)) first")
-        return self._text_encoder.encode(list(texts)).to(self.device)
+
+        def encode(distinct: list[str]) -> torch.Tensor:
+            c = self._text_encoder.encode(distinct).to(self.device)
+            return c if embed is None else embed(c)
+
+        return encode_distinct(encode, texts)
 
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """(len(texts), n, T, *Q) trajectories in data units, without gradients."""
@@ -189,73 +174,3 @@ class MotionMethod(LossModule):
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError(f"{self.name} has no decoder")
-
-
-_REGISTRY: dict[str, type[MotionMethod]] = {}
-_MODULES: dict[str, type[LossModule]] = {}  # stage modules (e.g. the motion manifold), not methods
-
-
-def register_module(cls: type[LossModule]) -> type[LossModule]:
-    """Make a non-method stage module loadable from checkpoints by ``cls.name``."""
-    _MODULES[cls.name] = cls
-    return cls
-
-
-def register(cls: type[MotionMethod]) -> type[MotionMethod]:
-    """Class decorator: make a method available by ``cls.name``."""
-    if not cls.name:
-        raise ValueError(f"{cls.__name__} has no name")
-    _REGISTRY[cls.name] = cls
-    return cls
-
-
-def _import_all() -> None:
-    import mmfp.methods.mmfp  # noqa: F401  (mmfp, mmfp_noreg)
-
-    try:
-        import baselines  # noqa: F401
-        from baselines import load_all
-
-        load_all()
-    except ImportError:
-        pass
-
-
-def method_names() -> list[str]:
-    _import_all()
-    return sorted(_REGISTRY)
-
-
-def get_method(name: str) -> type[MotionMethod]:
-    _import_all()
-    if name not in _REGISTRY:
-        raise MMFPError(f"unknown method {name!r}; choose one of: {', '.join(sorted(_REGISTRY))}")
-    return _REGISTRY[name]
-
-
-def _config_from_dict(cls: type[MethodConfig], raw: dict[str, Any]) -> MethodConfig:
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name in raw:
-            v = raw[f.name]
-            kwargs[f.name] = tuple(v) if isinstance(v, list) else v
-    return cls(**kwargs)
-
-
-def load_checkpoint(path: str | Path) -> LossModule:
-    """Rebuild a method from a file written by :meth:`MotionMethod.save`."""
-    path = Path(path)
-    if not path.exists():
-        raise MMFPError(f"checkpoint not found: {path}")
-    _import_all()
-    blob = torch.load(path, map_location="cpu", weights_only=False)
-    cls = _MODULES.get(blob["method"]) or get_method(blob["method"])
-    spec_raw = dict(blob["spec"])
-    spec_raw["q_shape"] = tuple(spec_raw["q_shape"])
-    spec = TaskSpec(**spec_raw)
-    model = cls.from_checkpoint_parts(_config_from_dict(cls.config_cls, blob["config"]), spec, blob)
-    model.load_state_dict(blob["state_dict"])
-    model.load_extra_state(blob.get("extra", {}))
-    model.meta = dict(blob.get("meta", {}))
-    model.eval()
-    return model

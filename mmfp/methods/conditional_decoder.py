@@ -3,7 +3,6 @@
 - :class:`ConditionalDecoder` f(z, tau): latent (B, m) and text embedding (B, p) -> normalised flat
   trajectory coordinates (B, D) (see :class:`mmfp.core.representation.TrajectoryCoordinates`).
 - :func:`sample_pairs`: a minibatch of (demo, text) training pairs.
-- :func:`distinct_embeddings`: tau for each text of a list, encoding each distinct text once.
 - :func:`fit_gmm` / :func:`sample_gmm`: a small, seeded EM for a full-covariance Gaussian mixture
   (MMP's latent prior), in torch so that its parameters can live in buffers.
 - :func:`pairwise_scale`: half the mean pairwise protocol d^2 among demos (a data-variance unit).
@@ -37,13 +36,6 @@ def sample_pairs(pairs: torch.Tensor, batch_size: int, generator: torch.Generato
     """``batch_size`` rows of ``pairs`` (P, 2) drawn with replacement -> (demo (B,), text (B,))."""
     pick = torch.randint(0, pairs.shape[0], (batch_size,), generator=generator)
     return pairs[pick, 0], pairs[pick, 1]
-
-
-def distinct_embeddings(method, texts: Sequence[str], h: nn.Module) -> torch.Tensor:
-    """tau = h(c) for every text (len(texts), p); Sentence-BERT runs once per distinct text."""
-    distinct = list(dict.fromkeys(texts))
-    tau = h(method.text_vectors(distinct))
-    return tau[[distinct.index(t) for t in texts]]
 
 
 @torch.no_grad()

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from mmfp.methods.solvers import integrate
+from mmfp.methods.solvers import ODESolver
 from mmfp.text.encoder import check_text
 
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
@@ -140,7 +140,8 @@ class FastSampler:
         return first.bias + self._w_tau @ tau + feats @ self._w_time.t()
 
     def latent(self, tau: torch.Tensor, z0: torch.Tensor) -> torch.Tensor:
-        """tau (p,), noise z0 (n, m) ~ N(0, I) -> un-normalised latent samples (n, m), integrated as the model does."""
+        """tau (p,), noise z0 (n, m) ~ N(0, I) -> un-normalised latent samples (n, m), integrated as the model does
+        (from sigma_0 z0, sigma_0 the path's initial std)."""
         with torch.inference_mode():
             if self.solver not in FIXED_STEP_SOLVERS:  # adaptive: the model's own integrator
                 z = self.model.flow.sample(tau.expand(z0.shape[0], -1), z0)
@@ -150,7 +151,7 @@ class FastSampler:
                 def v(x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
                     return _mlp_tail(torch.addmm(bias[round(float(s) * grid)], x, w_z), tail)
 
-                z = integrate(v, z0, method=self.solver, steps=self.steps)
+                z = ODESolver(v).sample(self.model.flow.path.sigma0 * z0, method=self.solver, steps=self.steps)
             return z * self.model.z_std + self.model.z_mean
 
     # ---- decoding ----------------------------------------------------------------------------

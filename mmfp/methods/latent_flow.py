@@ -2,7 +2,8 @@
 
 Loss over pairs (z_i, c_i) of demo codes and text vectors:
     E_{s, z_0} |v_s(z_s, h(c_i)) - (z_i - z_0)|^2 + gamma * |h(c_i) - h(c~_ik)|^2,
-z_s = (1 - s) z_0 + s z_i, over training paraphrases c~_ik of c_i. Pure maths on tensors; the
+z_s = (1 - s) z_0 + s z_i (:class:`mmfp.methods.paths.CondOTProbPath`), over training paraphrases c~_ik
+of c_i (:func:`mmfp.methods.text_conditioning.paraphrase_regulariser`). Pure maths on tensors; the
 Lightning method that owns these networks is :class:`mmfp.methods.mmfp.MMFP`.
 """
 
@@ -14,9 +15,11 @@ import torch
 from torch import nn
 
 from mmfp.errors import MMFPError
-from mmfp.methods.solvers import SOLVERS, integrate, straight_path
+from mmfp.core.nets import TimeConditionedMLP
 from mmfp.methods.base import MethodConfig
-from mmfp.core.nets import TimeConditionedMLP, mlp
+from mmfp.methods.paths import AffineProbPath, CondOTProbPath
+from mmfp.methods.solvers import SOLVERS, ODESolver
+from mmfp.methods.text_conditioning import TextEmbedding, paraphrase_regulariser
 
 
 @dataclass
@@ -44,28 +47,19 @@ class LatentFlowConfig(MethodConfig):
             raise MMFPError("gamma must be >= 0, text_dim and ode_steps >= 1")
 
 
-class TextEmbedding(nn.Module):
-    """h: Sentence-BERT vector (B, c) -> tau (B, p)."""
-
-    def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, norm: str = "none") -> None:
-        super().__init__()
-        self.net = mlp(in_dim, hidden, out_dim)
-        self.norm = norm
-
-    def forward(self, c: torch.Tensor) -> torch.Tensor:
-        tau = self.net(c)
-        if self.norm == "sphere":
-            tau = tau / torch.linalg.norm(tau, dim=-1, keepdim=True).clamp_min(1e-6)
-        return tau
-
-
 class LatentFlow(nn.Module):
-    """h and v_s(z, tau) with the flow matching loss and ODE sampling, on normalised latents."""
+    """h and v_s(z, tau) with the flow matching loss on ``path`` and ODE sampling, on normalised latents.
 
-    def __init__(self, latent_dim: int, text_in_dim: int, cfg: LatentFlowConfig) -> None:
+    The path is MMFP's straight path by default; the latent diffusion baselines pass a Gaussian one
+    (:mod:`baselines.latent_diffusion`). ``sample`` takes z0 ~ N(0, I) and starts the ODE at sigma_0 z0.
+    """
+
+    def __init__(self, latent_dim: int, text_in_dim: int, cfg: LatentFlowConfig,
+                 path: AffineProbPath | None = None) -> None:
         super().__init__()
         self.cfg = cfg
         self.latent_dim = latent_dim
+        self.path = path if path is not None else CondOTProbPath()
         self.h = TextEmbedding(text_in_dim, cfg.text_hidden, cfg.text_dim, cfg.text_norm)
         self.v = TimeConditionedMLP(latent_dim, cfg.text_dim, cfg.velocity_hidden, latent_dim)
 
@@ -79,24 +73,15 @@ class LatentFlow(nn.Module):
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """z (B, m) target codes, c (B, c_dim) their texts; c_anchor, c_para (K, c_dim) text/paraphrase pairs."""
         z0 = torch.randn(z.shape, generator=generator)
-        s = torch.rand(z.shape[0], generator=generator)
-        z_s, target = straight_path(z0, z, s)
-        fm = ((self.v(z_s, self.h(c), s) - target) ** 2).sum(-1).mean()
-        if self.cfg.gamma > 0 and c_para.shape[0] > 0:
-            reg = ((self.h(c_anchor) - self.h(c_para)) ** 2).sum(-1).mean()
-        else:
-            reg = torch.zeros(())
+        s = self.path.sample_times(z.shape[0], generator)
+        sample = self.path.sample(z0, z, s)
+        fm = ((self.v(sample.x_s, self.h(c), s) - sample.dx_s) ** 2).sum(-1).mean()
+        reg = paraphrase_regulariser(self.h, c_anchor, c_para) if self.cfg.gamma > 0 else torch.zeros(())
         return fm + self.cfg.gamma * reg, {"flow_matching": fm.detach(), "text_reg": reg.detach()}
 
     @torch.no_grad()
     def sample(self, tau: torch.Tensor, z0: torch.Tensor, return_path: bool = False) -> torch.Tensor:
-        """tau (B, p), z0 (B, m) -> z1 (B, m) (or the path (steps + 1, B, m))."""
-        return integrate(
-            lambda z, s: self.v(z, tau, s),
-            z0,
-            method=self.cfg.solver,
-            steps=self.cfg.ode_steps,
-            rtol=self.cfg.rtol,
-            atol=self.cfg.atol,
-            return_path=return_path,
-        )
+        """tau (B, p), z0 (B, m) ~ N(0, I) -> z1 (B, m) (or the path (steps + 1, B, m))."""
+        solver = ODESolver(lambda z, s: self.v(z, tau, s))
+        return solver.sample(self.path.sigma0 * z0, method=self.cfg.solver, steps=self.cfg.ode_steps,
+                             return_path=return_path, rtol=self.cfg.rtol, atol=self.cfg.atol)

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from mmfp.core.geometry import smoothness_energy, trajectory_distance_sq
-from mmfp.methods.base import LossModule, MethodConfig, TaskSpec, register_module
+from mmfp.methods.base import LossModule, MethodConfig, TaskSpec
 from mmfp.core.nets import mlp
 from mmfp.core.representation import TrajectoryCoordinates
 
@@ -44,7 +44,6 @@ class ManifoldConfig(MethodConfig):
             raise MMFPError("manifold.mixup_low must be < mixup_high")
 
 
-@register_module
 class MotionManifold(LossModule):
     """Encoder g and decoder f over normalised flat trajectory coordinates."""
 

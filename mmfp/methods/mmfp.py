@@ -10,12 +10,11 @@ from typing import Any, Sequence
 
 import torch
 
-from mmfp.methods.base import MotionMethod, TaskSpec, register
+from mmfp.methods.base import MotionMethod, TaskSpec
 from mmfp.methods.latent_flow import LatentFlow, LatentFlowConfig
 from mmfp.methods.manifold import ManifoldConfig, MotionManifold
 
 
-@register
 class MMFP(MotionMethod):
     """Motion Manifold Flow Primitive. ``sample`` encodes each text once, integrates the latent ODE
     from N(0, I), un-normalises the latents and decodes them with f."""
@@ -78,17 +77,15 @@ class MMFP(MotionMethod):
 
     # ---- generation --------------------------------------------------------------------------
     def text_embedding(self, texts: Sequence[str]) -> torch.Tensor:
-        """tau = h(c) for each text: (len(texts), p)."""
+        """tau = h(c) for each text: (len(texts), p); each distinct text encoded once."""
         with torch.no_grad():
-            return self.flow.h(self.text_vectors(texts))
+            return self.text_vectors(texts, self.flow.h)
 
     @torch.no_grad()
     def sample_latent(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None,
                       return_path: bool = False) -> torch.Tensor:
         """Un-normalised latent samples (len(texts), n, m) (or paths (steps + 1, len(texts), n, m))."""
-        distinct = list(dict.fromkeys(texts))
-        tau_distinct = self.text_embedding(distinct)
-        tau = tau_distinct[[distinct.index(t) for t in texts]]
+        tau = self.text_embedding(texts)
         m = self.z_mean.shape[0]
         z0 = torch.randn(len(texts) * n, m, generator=generator)
         tau_rep = tau.repeat_interleave(n, dim=0)
@@ -119,7 +116,6 @@ class MMFP(MotionMethod):
         return cls(config, spec, manifold)
 
 
-@register
 class MMFPNoReg(MMFP):
     """MMFP without the paraphrase robustness term (gamma = 0); it sees no paraphrases at all, so the
     paraphrase conditioning of the flow loss is off too."""

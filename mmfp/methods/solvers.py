@@ -1,6 +1,6 @@
-"""Probability paths and ODE solvers for (latent) flow models. Plain tensors, no Lightning.
+"""ODE solvers for flow models: integrate dx/ds = u(x, s) from s = 0 to 1. Plain tensors, no Lightning.
 
-Conventions (Lipman et al.): s in [0, 1], z_0 ~ N(0, I) noise, z_1 data.
+The probability paths whose velocities are integrated are in :mod:`mmfp.methods.paths`.
 """
 
 from __future__ import annotations
@@ -9,56 +9,65 @@ from typing import Callable
 
 import torch
 
-Velocity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (z (B, d), s (B,) or scalar) -> (B, d)
-
-
-def straight_path(z0: torch.Tensor, z1: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Conditional OT path z_s = (1 - s) z_0 + s z_1 and its velocity z_1 - z_0. s (B,) -> (B, d) each."""
-    s = s.reshape(-1, *([1] * (z0.dim() - 1)))
-    return (1 - s) * z0 + s * z1, z1 - z0
-
+Velocity = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (x (B, ...), s scalar) -> u (B, ...)
+Step = Callable[[torch.Tensor, torch.Tensor, float], torch.Tensor]  # (x, u, h) -> x moved by h along u
 
 SOLVERS = ("euler", "midpoint", "rk4", "dopri5")
 
 
-@torch.no_grad()
-def integrate(
-    velocity: Velocity,
-    z0: torch.Tensor,
-    method: str = "midpoint",
-    steps: int = 20,
-    rtol: float = 1e-5,
-    atol: float = 1e-5,
-    return_path: bool = False,
-) -> torch.Tensor:
-    """Integrate dz/ds = v(z, s) from s = 0 to 1.
+def euclidean_step(x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+    """x + h u."""
+    return x + h * u
 
-    Fixed-step ``euler``/``midpoint``/``rk4`` with ``steps`` steps, or adaptive ``dopri5`` (torchdiffeq).
-    Returns z_1 (B, d), or the path (steps + 1, B, d) with ``return_path`` (dopri5: at steps + 1 even times).
+
+class ODESolver:
+    """Integrates ``velocity`` from s = 0 to 1 with fixed-step ``euler``/``midpoint``/``rk4`` or adaptive ``dopri5``.
+
+    ``step`` moves a point along a velocity (default x + h u). A manifold supplies its own, e.g. the
+    exponential map of :meth:`mmfp.methods.paths.GeodesicSE3Path.step` on SO(3) x R^3, where x is a pose and
+    u a body-frame tangent: every stage is then a step from the current point (midpoint: the velocity at the
+    half-step point, applied at the current point; rk4 combines its stages' tangents before stepping).
+    ``dopri5`` (torchdiffeq) needs the Euclidean step.
     """
-    if method not in SOLVERS:
-        raise ValueError(f"unknown ODE solver {method!r}; choose one of {SOLVERS}")
-    if method == "dopri5":
+
+    def __init__(self, velocity: Velocity, step: Step = euclidean_step) -> None:
+        self.velocity = velocity
+        self.step = step
+
+    @torch.no_grad()
+    def sample(self, x_0: torch.Tensor, method: str = "midpoint", steps: int = 20, return_path: bool = False,
+               rtol: float = 1e-5, atol: float = 1e-5) -> torch.Tensor:
+        """x_0 (B, ...) -> x_1 (B, ...), or the path (steps + 1, B, ...) with ``return_path``
+        (dopri5: at steps + 1 evenly spaced times; rtol/atol are dopri5's tolerances)."""
+        if method not in SOLVERS:
+            raise ValueError(f"unknown ODE solver {method!r}; choose one of {SOLVERS}")
+        if method == "dopri5":
+            return self._adaptive(x_0, steps, return_path, rtol, atol)
+        u, step = self.velocity, self.step
+        h = 1.0 / steps
+        x = x_0
+        path = [x_0]
+        for k in range(steps):
+            s = torch.tensor(k * h, dtype=x_0.dtype)
+            if method == "euler":
+                x = step(x, u(x, s), h)
+            elif method == "midpoint":
+                x = step(x, u(step(x, u(x, s), 0.5 * h), s + 0.5 * h), h)
+            else:
+                k1 = u(x, s)
+                k2 = u(step(x, k1, 0.5 * h), s + 0.5 * h)
+                k3 = u(step(x, k2, 0.5 * h), s + 0.5 * h)
+                k4 = u(step(x, k3, h), s + h)
+                x = step(x, k1 + 2 * k2 + 2 * k3 + k4, h / 6)
+            if return_path:
+                path.append(x)
+        return torch.stack(path) if return_path else x
+
+    def _adaptive(self, x_0: torch.Tensor, steps: int, return_path: bool, rtol: float, atol: float) -> torch.Tensor:
+        if self.step is not euclidean_step:
+            raise ValueError("dopri5 integrates in a vector space; use a fixed-step solver with a manifold step")
         from torchdiffeq import odeint
 
-        ts = torch.linspace(0.0, 1.0, steps + 1 if return_path else 2, dtype=z0.dtype)
-        path = odeint(lambda s, z: velocity(z, s), z0, ts, method="dopri5", rtol=rtol, atol=atol)
+        ts = torch.linspace(0.0, 1.0, steps + 1 if return_path else 2, dtype=x_0.dtype)
+        path = odeint(lambda s, x: self.velocity(x, s), x_0, ts, method="dopri5", rtol=rtol, atol=atol)
         return path if return_path else path[-1]
-    h = 1.0 / steps
-    z = z0
-    path = [z0]
-    for k in range(steps):
-        s = torch.tensor(k * h, dtype=z0.dtype)
-        if method == "euler":
-            z = z + h * velocity(z, s)
-        elif method == "midpoint":
-            z = z + h * velocity(z + 0.5 * h * velocity(z, s), s + 0.5 * h)
-        else:
-            k1 = velocity(z, s)
-            k2 = velocity(z + 0.5 * h * k1, s + 0.5 * h)
-            k3 = velocity(z + 0.5 * h * k2, s + 0.5 * h)
-            k4 = velocity(z + h * k3, s + h)
-            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        if return_path:
-            path.append(z)
-    return torch.stack(path) if return_path else z

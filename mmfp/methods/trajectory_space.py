@@ -6,7 +6,6 @@
   per-coordinate standardisation (each of the step_dim coordinates, pooled over demos and time, to unit RMS).
 - :class:`FlatDataCache`: the normalised flat training vectors, computed once per data tensor.
 - :func:`pick_pairs`: a minibatch of (demo, text) pairs drawn with replacement.
-- :func:`repeated_text_vectors`: text vectors for ``sample``, each distinct text encoded once.
 """
 
 from __future__ import annotations
@@ -110,11 +109,3 @@ def pick_pairs(batch: dict[str, Any], batch_size: int, generator: torch.Generato
     pairs = batch["pairs"]
     pick = torch.randint(0, pairs.shape[0], (batch_size,), generator=generator)
     return pairs[pick, 0], batch["text_vecs"][pairs[pick, 1]]
-
-
-def repeated_text_vectors(method, texts: Sequence[str], n: int) -> torch.Tensor:
-    """(len(texts) * n, c_dim): each text's vector repeated n times (text-major), distinct texts encoded once."""
-    distinct = list(dict.fromkeys(texts))
-    vecs = method.text_vectors(distinct)
-    c = vecs[[distinct.index(t) for t in texts]]
-    return c.repeat_interleave(n, dim=0)

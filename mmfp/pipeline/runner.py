@@ -11,22 +11,15 @@ import torch
 
 from mmfp import tasks
 from mmfp.pipeline import tracking
-from mmfp.config import params_hash, section
+from mmfp.config import merged_section, params_hash, section  # noqa: F401  (merged_section: callers import it here)
 from mmfp.errors import MMFPError
-from mmfp.methods.base import MotionMethod, TaskSpec, get_method, load_checkpoint
+from mmfp.methods.base import MotionMethod, TaskSpec, space_kind
+from mmfp.methods.checkpoint import load_checkpoint
+from mmfp.methods.registry import get_method
 from mmfp.methods.manifold import ManifoldConfig, MotionManifold
 from mmfp.tasks.base import TaskData
 from mmfp.text.encoder import TextEncoder
 from mmfp.pipeline.training import fit
-
-
-def merged_section(params: dict[str, Any], group: str, name: str | None, task: str) -> dict[str, Any]:
-    """``params[group][name].default`` updated with ``params[group][name][task]``."""
-    keys = (group, name) if name else (group,)
-    node = section(params, *keys)
-    out = dict(node.get("default", {}))
-    out.update(node.get(task) or {})
-    return out
 
 
 def params_key(method: str) -> str:
@@ -40,11 +33,14 @@ def method_config(params: dict[str, Any], method: str, task: str):
     return cls.config_cls.from_dict(merged_section(params, "methods", params_key(method), task))
 
 
-def check_supported(method: str, task: str) -> type[MotionMethod]:
+def check_supported(method: str, task: str, params: dict[str, Any] | None = None) -> type[MotionMethod]:
+    """The method's class, if it can model the task's configuration space (e.g. FM: R^n only)."""
     cls = get_method(method)
-    tasks.check_task_name(task)
-    if task not in cls.tasks:
-        raise MMFPError(f"method {method!r} does not support task {task!r}; it supports {', '.join(cls.tasks)}")
+    tasks.check_task_name(task, params)
+    space = tasks.get_task(task, params).space
+    if space_kind(space) not in cls.spaces:
+        raise MMFPError(f"method {method!r} does not support task {task!r} ({space} trajectories); "
+                        f"it models {' and '.join(cls.spaces)} spaces")
     return cls
 
 
@@ -89,7 +85,7 @@ def fit_method(params: dict[str, Any], method: str, data: TaskData, encoder: Tex
     """Build (seeded) and train a method on a task; no tracking. Two-stage methods need ``manifold``."""
     import lightning as L
 
-    cls = check_supported(method, data.name)
+    cls = check_supported(method, data.name, params)
     cfg = method_config(params, method, data.name)
     spec = TaskSpec.from_task(data, encoder.dim)
     L.seed_everything(seed, workers=False, verbose=False)
@@ -114,7 +110,8 @@ def _log_params(mlflow, prefix: str, cfg: dict[str, Any]) -> None:
 
 
 def manifold_hash(params: dict[str, Any], task: str, seed: int) -> str:
-    return params_hash({"task": section(params, "tasks", task), "manifold": merged_section(params, "manifold", None, task), "seed": seed})
+    return params_hash({"task": tasks.get_task(task, params).config(), "manifold": merged_section(params, "manifold", None, task),
+                        "seed": seed})
 
 
 def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: bool = True,
@@ -178,10 +175,10 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
     Two-stage methods use the manifold checkpoint at ``manifold_path`` when it exists (it must match
     the task, seed and params), else reuse a matching finished MLflow run, else train one (and save
     it at ``manifold_path`` when given)."""
-    cls = check_supported(method, task)
+    cls = check_supported(method, task, params)
     data = tasks.load(task, params)
     encoder = TextEncoder.from_params(params)
-    stage_hash = params_hash({"task": section(params, "tasks", task), "method": method,
+    stage_hash = params_hash({"task": data.task.config(), "method": method,
                               "config": merged_section(params, "methods", params_key(method), task),
                               "text": params.get("text", {}), "seed": seed})
     extra = {}
@@ -193,7 +190,8 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
             manifold, manifold_run = get_or_train_manifold(params, data, seed, progress=progress, out=manifold_path)
         extra["manifold_run_id"] = manifold_run
         stage_hash = params_hash([stage_hash, manifold_hash(params, task, seed)])
-    with tracking.run(params, task, method, seed, "model", stage_hash, extra_tags=extra) as active:
+    with tracking.run(params, task, method, seed, "model", stage_hash, extra_tags=extra,
+                      detail="latent flow" if cls.needs_manifold else None) as active:
         import mlflow
 
         _log_params(mlflow, "method", merged_section(params, "methods", params_key(method), task))
@@ -238,7 +236,7 @@ def load_manifold_file(params: dict[str, Any], data: TaskData, seed: int, path: 
 def load_model(params: dict[str, Any], task: str, method: str, run_id: str | None = None,
                checkpoint: Path | None = None) -> tuple[MotionMethod, str]:
     """A trained method with its text encoder attached, from a checkpoint file or an MLflow run."""
-    check_supported(method, task)
+    check_supported(method, task, params)
     if checkpoint is not None:
         model, rid = load_checkpoint(checkpoint), ""
     else:

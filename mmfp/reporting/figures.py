@@ -13,15 +13,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from mmfp.core.plotting import COLORS, _save, draw_pouring, draw_toy2d  # noqa: E402
+from mmfp.core.plotting import COLORS, save_figure  # noqa: E402
 from mmfp.tasks.base import TaskData  # noqa: E402
 
 # one colour per method or flow time: tab10 without its grey (index 7), since obstacles are grey and demos black
 METHOD_COLORS = tuple(c for i, c in enumerate(COLORS) if i != 7)
-
-
-def _primary_attribute(data: TaskData) -> str:
-    return "passage" if data.name == "toy2d" else "direction"
 
 
 def _wrap(text: str, width: int = 34) -> str:
@@ -31,26 +27,12 @@ def _wrap(text: str, width: int = 34) -> str:
 
 
 def draw_trajectories(ax, data: TaskData, x: np.ndarray, color, alpha: float = 0.5, lw: float = 0.8) -> None:
-    """Draw trajectories (n, T, *Q) of a task on an axis (3D axis for pouring)."""
-    if data.name == "toy2d":
-        draw_toy2d(ax, x, data.meta["geometry"], [color] * len(x), alpha=alpha, lw=lw)
-    elif data.name == "pouring":
-        draw_pouring(ax, x, [color] * len(x), frames_every=10**9, alpha=alpha)
-    else:
-        from mmfp.tasks.waving import end_effector_positions
-
-        p = end_effector_positions(x.astype(np.float64))
-        for traj in p:
-            ax.plot(traj[:, 1], traj[:, 2], color=color, alpha=alpha, lw=lw)
-        ax.set_xlabel("y [m] (robot's left)")
-        ax.set_ylabel("z [m]")
-        ax.set_aspect("equal")
+    """Draw trajectories (n, T, *Q) of a task on an axis made by ``data.task.new_axis``."""
+    data.task.draw(ax, x, color, alpha=alpha, lw=lw)
 
 
 def _new_axis(fig, rows: int, cols: int, k: int, data: TaskData):
-    if data.name == "pouring":
-        return fig.add_subplot(rows, cols, k, projection="3d")
-    return fig.add_subplot(rows, cols, k)
+    return data.task.new_axis(fig, rows, cols, k)
 
 
 def plot_samples(data: TaskData, texts: Sequence[str], samples: torch.Tensor, out: str | Path, n_show: int = 20,
@@ -71,7 +53,7 @@ def plot_samples(data: TaskData, texts: Sequence[str], samples: torch.Tensor, ou
         draw_trajectories(ax, data, samples[i, :n_show].numpy(), COLORS[0], alpha=0.45)
         ax.set_title(_wrap(text), fontsize=8)
     fig.suptitle(title or f"{data.name}: samples (blue) and the demos of each text (black)")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_latent_codes(z: torch.Tensor, data: TaskData, out: str | Path, tau: torch.Tensor | None = None,
@@ -96,17 +78,17 @@ def plot_latent_codes(z: torch.Tensor, data: TaskData, out: str | Path, tau: tor
     if tau is not None and texts is not None:
         tau = tau.detach().numpy()
         ax = fig.add_subplot(1, n_panels, n_panels, projection="3d" if tau.shape[1] >= 3 else None)
-        primary = _primary_attribute(data)
-        values = data.attribute_values[primary]
+        primary = data.task.primary_attribute
+        values = data.attribute_values.get(primary, []) if primary else []
         for i, t in enumerate(texts):
             spec = data.text_spec(t)
-            v = spec.attributes.get(primary)
-            color = COLORS[values.index(v)] if v else "k"
-            marker = {1: "o", 2: "^", 3: "s"}[spec.level]
+            v = spec.attributes.get(primary) if primary else None
+            color = COLORS[values.index(v) % len(COLORS)] if v else "k"
+            marker = {1: "o", 2: "^", 3: "s"}.get(spec.level, "D")
             coords = tau[i, :3] if tau.shape[1] >= 3 else np.pad(tau[i], (0, 2))[:2]
             ax.scatter(*coords, color=color, marker=marker, s=35)
         ax.set_title(f"text embeddings h(c): colour = {primary}\n(black: unnamed), o/^/s = level 1/2/3", fontsize=9)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_latent_samples(model, data: TaskData, texts: Sequence[str], out: str | Path, n: int = 300,
@@ -124,7 +106,7 @@ def plot_latent_samples(model, data: TaskData, texts: Sequence[str], out: str | 
         ax.scatter(*codes[match, :3].T, s=30, color="r", label="demos of this text")
         ax.set_title(_wrap(f"level {data.text_spec(t).level}: {t}"), fontsize=8)
         ax.legend(fontsize=7)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_flow_evolution(model, data: TaskData, text: str, out: str | Path, n: int = 40, seed: int = 0,
@@ -141,7 +123,7 @@ def plot_flow_evolution(model, data: TaskData, text: str, out: str | Path, n: in
         draw_trajectories(ax, data, x, METHOD_COLORS[k % len(METHOD_COLORS)], alpha=0.5)
         ax.set_title(f"s = {s:.2f}")
     fig.suptitle(_wrap(f"flow evolution for: {text}", 120))
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def representative_texts(data: TaskData) -> list[str]:
@@ -155,8 +137,7 @@ def representative_texts(data: TaskData) -> list[str]:
 def training_figures(model, data: TaskData, out_dir: Path) -> list[Path]:
     """The figures logged after training a method (latent figures only for manifold methods)."""
     out_dir = Path(out_dir)
-    texts = [s.text for s in data.texts][:8] if data.name != "pouring" else representative_texts(data) + [
-        s.text for s in data.texts_of_level(3)[:5]]
+    texts = data.task.figure_texts(data)
     g = torch.Generator().manual_seed(0)
     paths = [plot_samples(data, texts, model.sample(texts, 20, g), out_dir / "samples.png",
                           title=f"{model.name} on {data.name}: samples (blue) vs demos (black)")]
@@ -180,12 +161,13 @@ def comparison_texts(data: TaskData) -> list[str]:
     return texts
 
 
-def plot_comparison(data: TaskData, models: dict[str, Any], out: str | Path, n: int = 20, seed: int = 0) -> Path:
-    """Samples of every method (rows) for the same texts (columns), demos of each text in black."""
-    from mmfp.reporting.paper import DISPLAY_NAMES, TABLE_ROWS
+def plot_comparison(data: TaskData, models: dict[str, Any], out: str | Path, n: int = 20, seed: int = 0,
+                    order: Sequence[str] = ()) -> Path:
+    """Samples of every method (rows, in ``order`` first) for the same texts (columns), demos of each text in black."""
+    from mmfp.reporting.paper import DISPLAY_NAMES
 
     texts = comparison_texts(data)
-    order = [m for m in TABLE_ROWS.get(data.name, []) if m in models] + sorted(set(models) - set(TABLE_ROWS.get(data.name, [])))
+    order = [m for m in order if m in models] + sorted(set(models) - set(order))
     height = 3.4 * len(order) + 0.6
     fig = plt.figure(figsize=(3.8 * len(texts), height))
     fig.subplots_adjust(top=1 - 0.8 / height, bottom=0.3 / height, hspace=0.25)  # no empty band under the title
@@ -199,7 +181,10 @@ def plot_comparison(data: TaskData, models: dict[str, Any], out: str | Path, n: 
             if r == 0:
                 ax.set_title(_wrap(text), fontsize=8)
             if c == 0:
-                ax.text2D(-0.1, 0.5, DISPLAY_NAMES.get(name, name), transform=ax.transAxes, rotation=90, va="center",
-                          fontsize=11) if data.name == "pouring" else ax.set_ylabel(DISPLAY_NAMES.get(name, name), fontsize=11)
+                label = DISPLAY_NAMES.get(name, name)
+                if hasattr(ax, "text2D"):  # 3D axes: a y label would sit on the z axis
+                    ax.text2D(-0.1, 0.5, label, transform=ax.transAxes, rotation=90, va="center", fontsize=11)
+                else:
+                    ax.set_ylabel(label, fontsize=11)
     fig.suptitle(f"{data.name}: samples of every method (colour) and the demos of each text (black)", y=1 - 0.2 / height)
-    return _save(fig, out)
+    return save_figure(fig, out)

@@ -43,12 +43,6 @@ PAPER: dict[str, dict[str, dict[str, dict[str, float]]]] = {
     },
 }
 
-# rows of each table, in the paper's order
-TABLE_ROWS = {
-    "toy2d": ["ddpm", "fm", "tcvae", "mmp", "mmp_diffusion_ve", "mmp_diffusion_vp1", "mmp_diffusion_vp2", "mmfp"],  # paper: the last four
-    "pouring": ["ddpm", "rfm", "tcvae", "mmp", "mmfp_noreg", "mmfp"],
-    "waving": ["ddpm", "fm", "tcvae", "mmp", "mmfp_noreg", "mmfp"],
-}
 
 DISPLAY_NAMES = {
     "mmp_diffusion_ve": "MMP + Diffusion-VE",
@@ -62,6 +56,11 @@ DISPLAY_NAMES = {
     "mmfp_noreg": "MMFP w/o reg",
     "mmfp": "MMFP",
 }
+
+
+def table_rows(task: str) -> list[str]:
+    """The methods the paper reports for a task, in its order (none for a task that is not in the paper)."""
+    return list(PAPER.get(task, {}))
 
 
 def paper_value(task: str, method: str, metric: str, column: str) -> float | None:

@@ -16,51 +16,58 @@ import numpy as np
 import pandas as pd
 
 from mmfp.errors import MMFPError
-from mmfp.reporting.paper import DISPLAY_NAMES, TABLE_ROWS, paper_value
+from mmfp.reporting.paper import DISPLAY_NAMES, paper_value, table_rows
+from mmfp.tasks.base import Task
 
 CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper", "carried"]
 CARRIED_MARK = " †"
-HIGHER_IS_BETTER = {"accuracy", "ik_feasible"}
-SCALAR_METRICS = ("jerk", "sample_ms", "ik_feasible")
+SCALAR_METRICS = ("jerk", "sample_ms")
+BASE_HEADERS = {"mmd": "MMD", "robust_mmd": "robust MMD", "accuracy": "acc.", "jerk": "jerk", "sample_ms": "ms / 100"}
 
 
-def columns_of(task: str) -> list[tuple[str, str]]:
-    levels = ["level 1", "level 2"] if task == "toy2d" else ["level 1", "level 2", "level 3"]
+def columns_of(task: Task) -> list[tuple[str, str]]:
+    """(metric, column) pairs of a task's result table, asked of the Task: its text levels, whether it
+    reports robust MMD, its accuracy columns and its extra metrics."""
+    levels = [f"level {lv}" for lv in task.levels()]
     cols = [("mmd", lv) for lv in levels]
-    if task != "toy2d":
+    if task.report_robust_mmd:
         cols += [("robust_mmd", lv) for lv in levels]
-    acc = {"toy2d": ["path", "passage"], "pouring": ["style", "direction", "both"], "waving": ["direction", "style", "both"]}
-    cols += [("accuracy", a) for a in acc[task]]
+    cols += [("accuracy", a) for a in task.accuracy_columns()]
     cols += [("jerk", "all"), ("sample_ms", "all")]
-    if task == "pouring":
-        cols.append(("ik_feasible", "all"))
+    cols += [(key, "all") for key, _ in task.extra_columns]
     return cols
 
 
-def long_rows(blob: dict[str, Any]) -> list[dict[str, Any]]:
+def higher_is_better(task: Task) -> set[str]:
+    """Metrics whose best value is the largest: accuracies and the task's extra (fraction) metrics."""
+    return {"accuracy"} | {key for key, _ in task.extra_columns}
+
+
+def long_rows(blob: dict[str, Any], scalar_metrics: Iterable[str] = SCALAR_METRICS) -> list[dict[str, Any]]:
     """One evaluation JSON -> rows (metric, column, value)."""
     rows = []
     for metric in ("mmd", "robust_mmd", "accuracy"):
         for col, v in blob.get(metric, {}).items():
             rows.append({"metric": metric, "column": col, "value": float(v)})
-    for metric in SCALAR_METRICS:
-        if blob.get(metric) is not None:
+    for metric in scalar_metrics:
+        if isinstance(blob.get(metric), (int, float)):
             rows.append({"metric": metric, "column": "all", "value": float(blob[metric])})
     return rows
 
 
-def collect_from_files(files: Iterable[Path]) -> pd.DataFrame:
+def collect_from_files(files: Iterable[Path], scalar_metrics: Iterable[str] = SCALAR_METRICS) -> pd.DataFrame:
     """Per-seed rows from metrics JSON files (keys task, method, seed + protocol keys)."""
     rows = []
     for f in files:
         blob = json.loads(Path(f).read_text())
-        for r in long_rows(blob):
+        for r in long_rows(blob, tuple(scalar_metrics)):
             rows.append({"task": blob["task"], "method": blob["method"], "seed": int(blob["seed"]), **r})
     return pd.DataFrame(rows, columns=["task", "method", "seed", "metric", "column", "value"])
 
 
-def collect_from_mlflow(params: dict[str, Any], task: str) -> pd.DataFrame:
+def collect_from_mlflow(params: dict[str, Any], task: str, scalar_metrics: Iterable[str] = SCALAR_METRICS) -> pd.DataFrame:
     """The same rows from the newest finished ``evaluate`` run per (method, seed) in MLflow."""
+    scalar_metrics = tuple(scalar_metrics)
     from mmfp.pipeline import tracking
 
     runs = tracking.find_runs(params, task, {"stage": "evaluate"})
@@ -75,17 +82,24 @@ def collect_from_mlflow(params: dict[str, Any], task: str) -> pd.DataFrame:
             if metric in ("mmd", "robust_mmd", "accuracy"):
                 rows.append({"task": task, "method": key[0], "seed": int(key[1]), "metric": metric,
                              "column": col.replace("_", " ") if metric != "accuracy" else col, "value": value})
-            elif metric in SCALAR_METRICS:
+            elif metric in scalar_metrics:
                 rows.append({"task": task, "method": key[0], "seed": int(key[1]), "metric": metric, "column": "all",
                              "value": value})
     return pd.DataFrame(rows, columns=["task", "method", "seed", "metric", "column", "value"])
 
 
-def summarise(df: pd.DataFrame, task: str) -> pd.DataFrame:
-    """Long table with mean, std (population over seeds), n_seeds and the paper's value."""
-    df = df[df["task"] == task]
+def scalar_metrics_of(task: Task) -> tuple[str, ...]:
+    return SCALAR_METRICS + tuple(key for key, _ in task.extra_columns)
+
+
+def summarise(df: pd.DataFrame, task: Task, rows: Iterable[str] = ()) -> pd.DataFrame:
+    """Long table with mean, std (population over seeds), n_seeds and the paper's value.
+
+    Row order: ``rows`` (e.g. the pipeline's methods of this task), else the paper's, then any other."""
+    df = df[df["task"] == task.name]
     out = []
-    methods = [m for m in TABLE_ROWS[task] if m in set(df["method"])] + sorted(set(df["method"]) - set(TABLE_ROWS[task]))
+    order = list(rows) or table_rows(task.name)
+    methods = [m for m in order if m in set(df["method"])] + sorted(set(df["method"]) - set(order))
     for method in methods:
         for metric, col in columns_of(task):
             vals = df[(df["method"] == method) & (df["metric"] == metric) & (df["column"] == col)]["value"].to_numpy()
@@ -93,7 +107,7 @@ def summarise(df: pd.DataFrame, task: str) -> pd.DataFrame:
                 continue
             out.append({"method": method, "metric": metric, "column": col, "mean": float(np.mean(vals)),
                         "std": float(np.std(vals)), "n_seeds": int(len(vals)),
-                        "paper": paper_value(task, method, metric, col), "carried": False})
+                        "paper": paper_value(task.name, method, metric, col), "carried": False})
     return pd.DataFrame(out, columns=CSV_HEADER)
 
 
@@ -113,10 +127,10 @@ def carry_over(summary: pd.DataFrame, previous: pd.DataFrame, methods: Iterable[
     return both.drop(columns="_order").reset_index(drop=True)
 
 
-def _fmt(metric: str, v: float | None, std: float | None = None) -> str:
+def _fmt(metric: str, v: float | None, std: float | None = None, fractions: set[str] = frozenset({"accuracy"})) -> str:
     if v is None or (isinstance(v, float) and np.isnan(v)):
         return "–"
-    if metric in HIGHER_IS_BETTER:
+    if metric in fractions:
         s = f"{100 * v:.1f}"
         return s if std is None else f"{s} ± {100 * std:.1f}"
     if metric == "sample_ms":
@@ -130,18 +144,18 @@ def _fmt(metric: str, v: float | None, std: float | None = None) -> str:
     return s if std is None else f"{s} ± {std:.{digits}f}"
 
 
-def _header(metric: str, col: str) -> str:
-    names = {"mmd": "MMD", "robust_mmd": "robust MMD", "accuracy": "acc.", "jerk": "jerk", "sample_ms": "ms / 100",
-             "ik_feasible": "IK ok %"}
+def _header(metric: str, col: str, task: Task) -> str:
+    names = {**BASE_HEADERS, **dict(task.extra_columns)}
     return names[metric] if col == "all" else f"{names[metric]} {col.replace('level ', 'L')}"
 
 
-def _cells(summary: pd.DataFrame, task: str, bold) -> tuple[list[str], list[list[str]]]:
+def _cells(summary: pd.DataFrame, task: Task, bold) -> tuple[list[str], list[list[str]]]:
     cols = [(m, c) for m, c in columns_of(task) if ((summary["metric"] == m) & (summary["column"] == c)).any()]
+    higher = higher_is_better(task)
     best = {}
     for m, c in cols:
         sub = summary[(summary["metric"] == m) & (summary["column"] == c)]
-        best[(m, c)] = sub["mean"].max() if m in HIGHER_IS_BETTER else sub["mean"].min()
+        best[(m, c)] = sub["mean"].max() if m in higher else sub["mean"].min()
     rows = []
     carried = set(summary[summary["carried"].astype(bool)]["method"]) if "carried" in summary else set()
     for method in summary["method"].unique():
@@ -152,18 +166,18 @@ def _cells(summary: pd.DataFrame, task: str, bold) -> tuple[list[str], list[list
                 row.append("–")
                 continue
             r = sub.iloc[0]
-            cell = _fmt(m, r["mean"], r["std"])
+            cell = _fmt(m, r["mean"], r["std"], higher)
             if np.isclose(r["mean"], best[(m, c)]):
                 cell = bold(cell)
             paper = r["paper"]
             if paper is not None and not (isinstance(paper, float) and np.isnan(paper)):
-                cell += f" ({_fmt(m, paper)})"
+                cell += f" ({_fmt(m, paper, fractions=higher)})"
             row.append(cell)
         rows.append(row)
-    return ["method"] + [_header(m, c) for m, c in cols], rows
+    return ["method"] + [_header(m, c, task) for m, c in cols], rows
 
 
-def to_markdown(summary: pd.DataFrame, task: str) -> str:
+def to_markdown(summary: pd.DataFrame, task: Task) -> str:
     head, rows = _cells(summary, task, lambda s: f"**{s}**")
     n = sorted(set(summary["n_seeds"]))
     lines = [f"Mean ± std over {', '.join(map(str, n))} seed(s); the paper's value in parentheses; "
@@ -176,7 +190,7 @@ def to_markdown(summary: pd.DataFrame, task: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def to_latex(summary: pd.DataFrame, task: str) -> str:
+def to_latex(summary: pd.DataFrame, task: Task) -> str:
     head, rows = _cells(summary, task, lambda s: f"\\textbf{{{s}}}")
     esc = lambda s: s.replace("±", "$\\pm$").replace("%", "\\%").replace("–", "--")  # noqa: E731
     lines = ["\\begin{tabular}{l" + "c" * (len(head) - 1) + "}", "\\toprule", " & ".join(esc(h) for h in head) + " \\\\",
@@ -186,14 +200,14 @@ def to_latex(summary: pd.DataFrame, task: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_tables(summary: pd.DataFrame, task: str, out_dir: Path) -> list[Path]:
+def write_tables(summary: pd.DataFrame, task: Task, out_dir: Path) -> list[Path]:
     if summary.empty:
-        raise MMFPError(f"no evaluation results for task {task}; run `mmfp evaluate` (or `dvc repro`) first")
+        raise MMFPError(f"no evaluation results for task {task.name}; run `mmfp evaluate` (or `dvc repro`) first")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for ext, text in (("csv", summary.to_csv(index=False)), ("md", to_markdown(summary, task)), ("tex", to_latex(summary, task))):
-        p = out_dir / f"{task}.{ext}"
+        p = out_dir / f"{task.name}.{ext}"
         tmp = p.with_suffix(f".{ext}.tmp")
         tmp.write_text(text)
         tmp.replace(p)

@@ -1,13 +1,26 @@
-"""What every task provides: demonstrations, texts, attributes and their checks."""
+"""What every task provides: demonstrations, texts, attributes, their checks, a scorer and pictures.
+
+A task is a :class:`Task` subclass (one module per task, listed in :mod:`mmfp.tasks.registry`, or a
+user's own task imported from two files, :mod:`mmfp.tasks.imported`). Everything outside this package
+asks the Task object, never the task's name: evaluation asks it for its scorer, accuracy columns and extra
+metrics; reports for its table columns; figures for its axes and how to draw a trajectory.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, Sequence
 
+import numpy as np
 import torch
 
 from mmfp.errors import DataValidationError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import matplotlib.pyplot as plt
 
 
 @dataclass(frozen=True)
@@ -39,8 +52,9 @@ class TaskData:
         texts: the distinct training texts with the attributes they name.
         paraphrases_train: text -> paraphrases used in training (robustness term).
         paraphrases_heldout: text -> paraphrases used only for robust MMD.
-        space: ``"R2"``, ``"SE3"`` or ``"R7"``.
+        space: ``"R<n>"`` (``"R2"``, ``"R7"``...) or ``"SE3"``.
         meta: extra per-task data (obstacles, start, model paths...).
+        task: the :class:`Task` that built this data (scorer, pictures, columns).
     """
 
     name: str
@@ -53,6 +67,7 @@ class TaskData:
     paraphrases_heldout: dict[str, list[str]]
     space: str
     meta: dict[str, Any] = field(default_factory=dict)
+    task: "Task | None" = field(default=None, repr=False, compare=False)
 
     @property
     def n_demos(self) -> int:
@@ -75,6 +90,12 @@ class TaskData:
     def texts_of_level(self, level: int) -> list[TextSpec]:
         return [s for s in self.texts if s.level == level]
 
+    def fingerprint(self) -> str:
+        """Hash of the demonstrations, their attributes and texts (a cached classifier must match it)."""
+        h = hashlib.sha256(self.trajectories.numpy().tobytes())
+        h.update(json.dumps(self.attributes, sort_keys=True).encode())
+        return h.hexdigest()[:16]
+
 
 def check_trajectories(name: str, x: torch.Tensor, expected_shape: tuple[int, ...]) -> None:
     """Shape and finiteness checks, naming the first bad demonstration."""
@@ -88,7 +109,7 @@ def check_trajectories(name: str, x: torch.Tensor, expected_shape: tuple[int, ..
         raise DataValidationError(f"{name}: demo {bad} has non-finite values (NaN or inf)")
 
 
-def check_texts(data: TaskData) -> None:
+def check_texts(data: TaskData, min_train: int = 5, min_heldout: int = 3) -> None:
     """Level rules, annotation coverage and paraphrase disjointness."""
     train_texts = {s.text for s in data.texts}
     for spec in data.texts:
@@ -97,10 +118,15 @@ def check_texts(data: TaskData) -> None:
                 raise DataValidationError(f"{data.name}: text {spec.text!r} names unknown attribute {key}={val}")
         if not data.demos_matching(spec.attributes):
             raise DataValidationError(f"{data.name}: text {spec.text!r} matches no demonstration")
-        if len(data.paraphrases_train.get(spec.text, [])) < 5:
-            raise DataValidationError(f"{data.name}: text {spec.text!r} has fewer than 5 training paraphrases")
-        if len(data.paraphrases_heldout.get(spec.text, [])) < 3:
-            raise DataValidationError(f"{data.name}: text {spec.text!r} has fewer than 3 held-out paraphrases")
+        if len(data.paraphrases_train.get(spec.text, [])) < min_train:
+            raise DataValidationError(f"{data.name}: text {spec.text!r} has fewer than {min_train} training paraphrases")
+        if len(data.paraphrases_heldout.get(spec.text, [])) < min_heldout:
+            raise DataValidationError(f"{data.name}: text {spec.text!r} has fewer than {min_heldout} held-out paraphrases")
+    annotated = {i for i, _, _ in data.annotations}
+    for i in range(data.n_demos):
+        if i not in annotated:
+            raise DataValidationError(f"{data.name}: demo {i} ({data.attributes[i]}) is annotated by no text; "
+                                      "add a text whose attributes it matches (a text naming none matches every demo)")
     train_para = {p for ps in data.paraphrases_train.values() for p in ps}
     for text, ps in data.paraphrases_heldout.items():
         for p in ps:
@@ -108,3 +134,119 @@ def check_texts(data: TaskData) -> None:
                 raise DataValidationError(
                     f"{data.name}: held-out paraphrase {p!r} of {text!r} also appears in training texts"
                 )
+
+
+def annotate(attributes: list[dict[str, str]], specs: Sequence[TextSpec]) -> list[tuple[int, str, int]]:
+    """(demo, text, level) for every text whose named attributes all agree with the demo's."""
+    return [(i, spec.text, spec.level) for i, a in enumerate(attributes) for spec in specs
+            if all(a.get(k) == v for k, v in spec.attributes.items())]
+
+
+class Scorer(Protocol):
+    """Decides, per generated trajectory, whether it has the attributes a text asks for."""
+
+    classifier_accuracy: dict[str, float]
+
+    def correct(self, x: torch.Tensor, attributes: dict[str, str]) -> dict[str, np.ndarray]:
+        """x (n, T, *Q) samples of a text naming ``attributes`` -> accuracy column -> bool (n,)."""
+        ...
+
+
+class Task:
+    """One task: builds its validated :class:`TaskData` and knows how to score and draw it.
+
+    Subclasses set ``name``/``space`` and implement :meth:`build`; they may override the scorer
+    (default: attribute classifiers trained on the demonstrations), the accuracy columns, extra
+    metrics and the pictures. ``params`` is the composed configuration.
+    """
+
+    name: str = ""
+    space: str = ""
+    attribute_names: tuple[str, ...] = ()  # in the order of the accuracy columns
+    report_robust_mmd: bool = True  # robust-MMD columns in the result table
+    extra_columns: tuple[tuple[str, str], ...] = ()  # (metric key of EvalResult.extra, table header)
+    min_paraphrases: tuple[int, int] = (5, 3)  # training / held-out paraphrases required per text
+
+    def __init__(self, params: Any) -> None:
+        self.params = params
+        self._data: TaskData | None = None
+
+    # ---- data ---------------------------------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        """The configuration that determines this task's data (hashed into run and stage keys)."""
+        from mmfp.config import section
+
+        return section(self.params, "tasks", self.name)
+
+    def text_sets(self) -> tuple[list[TextSpec], dict[str, list[str]], dict[str, list[str]]]:
+        """(training texts, text -> training paraphrases, text -> held-out paraphrases)."""
+        raise NotImplementedError
+
+    def build(self) -> TaskData:
+        """Generate or read the demonstrations and texts (validated by :meth:`load`)."""
+        raise NotImplementedError
+
+    def load(self) -> TaskData:
+        """The validated data, built once per Task object."""
+        if self._data is None:
+            data = self.build()
+            data.task = self
+            check_texts(data, *self.min_paraphrases)
+            self._data = data
+        return self._data
+
+    def levels(self) -> list[int]:
+        return sorted({s.level for s in self.text_sets()[0]})
+
+    # ---- scoring ------------------------------------------------------------------------------
+    @property
+    def joint_column(self) -> str | None:
+        """Accuracy column of samples whose every attribute is right (texts naming all of them)."""
+        n = len(self.attribute_names)
+        return None if n < 2 else ("both" if n == 2 else "all")
+
+    def accuracy_columns(self) -> list[str]:
+        return list(self.attribute_names) + ([self.joint_column] if self.joint_column else [])
+
+    @property
+    def uses_classifier(self) -> bool:
+        """Whether :meth:`scorer` trains attribute classifiers (else it decides geometrically)."""
+        return True
+
+    def scorer(self, data: TaskData) -> Scorer:
+        from mmfp.evaluation.classifiers import ClassifierScorer
+
+        return ClassifierScorer(data, self.params, self.joint_column)
+
+    def extra_metrics(self, data: TaskData, seen: Sequence[tuple[TextSpec, torch.Tensor]]) -> dict[str, float | None]:
+        """Task-specific metrics of the samples of the seen texts (e.g. robot feasibility); keys of
+        ``extra_columns``."""
+        return {}
+
+    # ---- pictures -----------------------------------------------------------------------------
+    @property
+    def primary_attribute(self) -> str | None:
+        return self.attribute_names[0] if self.attribute_names else None
+
+    @property
+    def is_3d(self) -> bool:
+        return self.space == "SE3" or self.space == "R3"
+
+    def new_axis(self, fig: "plt.Figure", rows: int, cols: int, k: int):
+        return fig.add_subplot(rows, cols, k, projection="3d" if self.is_3d else None)
+
+    def draw(self, ax, x: np.ndarray, color, alpha: float = 0.5, lw: float = 0.8) -> None:
+        """Draw trajectories x (n, T, *Q) in one colour on an axis made by :meth:`new_axis`."""
+        from mmfp.core.plotting import draw_generic
+
+        draw_generic(ax, x, self.space, color, alpha=alpha, lw=lw)
+
+    def plot_demonstrations(self, data: TaskData, out: str | Path) -> Path:
+        """The demonstrations, one panel per attribute, coloured by its value."""
+        from mmfp.core.plotting import plot_demos_by_attribute
+
+        return plot_demos_by_attribute(data, out)
+
+    def figure_texts(self, data: TaskData) -> list[str]:
+        """Texts whose samples are drawn after training (MLflow figures)."""
+        return [s.text for s in data.texts][:8]

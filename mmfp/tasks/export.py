@@ -15,8 +15,6 @@ from mmfp.tasks.base import TaskData
 def write_task_folder(data: TaskData, out_dir: Path) -> Path:
     """Write ``demos.npz`` (trajectories), ``texts.json`` (annotations, attributes, paraphrases) and
     ``demos.png`` into ``out_dir``, atomically (a temporary folder renamed at the end)."""
-    from mmfp.core.plotting import plot_demonstrations
-
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
@@ -34,7 +32,7 @@ def write_task_folder(data: TaskData, out_dir: Path) -> Path:
             "paraphrases_heldout": data.paraphrases_heldout,
         }
         (tmp / "texts.json").write_text(json.dumps(meta, indent=1))
-        plot_demonstrations(data, tmp / "demos.png")
+        data.task.plot_demonstrations(data, tmp / "demos.png")
         if out_dir.exists():
             shutil.rmtree(out_dir)
         tmp.rename(out_dir)

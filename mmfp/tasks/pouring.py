@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from mmfp.errors import DataValidationError, MMFPError
+from mmfp.tasks.base import Task, TaskData
+from mmfp.tasks.builtin import builtin_task_data, load_builtin_texts
 
 STYLES = ("water", "wine")
 DIRECTIONS = ("very left", "left", "middle", "right", "very right")
@@ -164,3 +166,129 @@ def _pickle_sort_key(p: Path) -> tuple:
         return (int(parts[0]), parts[1] if len(parts) > 1 else "", p.name)
     except ValueError:
         return (10**9, "", p.name)
+
+
+# --------------------------------------------------------------------------------------
+# The task: data, the Panda feasibility metric, pictures
+# --------------------------------------------------------------------------------------
+
+
+def check_recorded_texts(specs, attributes: list[dict], demo_texts: list[list[str]]) -> None:
+    """The recorded annotations of each demo must be exactly the repo's texts that match it."""
+    known = {s.text: s for s in specs}
+    for i, (a, texts) in enumerate(zip(attributes, demo_texts)):
+        for t in texts:
+            if t not in known:
+                raise DataValidationError(f"pouring: demo {i} text {t!r} is not in mmfp/tasks/textdata/pouring.json")
+            named = known[t].attributes
+            if any(a.get(k) != v for k, v in named.items()):
+                raise DataValidationError(f"pouring: demo {i} ({a}) is annotated with {t!r}, which names {named}")
+        expected = {s.text for s in specs if all(a.get(k) == v for k, v in s.attributes.items())}
+        if expected != set(texts):
+            raise DataValidationError(f"pouring: demo {i}: recorded texts differ from the texts matching {a}")
+
+
+def _plot_pouring_demos(data: TaskData, out) -> Path:
+    import matplotlib.pyplot as plt
+
+    from mmfp.core.geometry import so3_log_np
+    from mmfp.core.plotting import COLORS, draw_se3_positions, save_figure
+
+    x = data.trajectories.numpy().astype(np.float64)
+    dirs = data.attribute_values["direction"]
+    cols = [COLORS[dirs.index(a["direction"])] for a in data.attributes]
+    ls = ["-" if a["style"] == "water" else "--" for a in data.attributes]
+    fig = plt.figure(figsize=(14, 4.6))
+    fig.subplots_adjust(wspace=0.35)
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
+    draw_se3_positions(ax, x, cols, linestyles=ls)
+    _label_metres(ax)
+    ax.set_title("bottle paths (solid water, dashed wine)")
+    ax2 = fig.add_subplot(1, 3, 2)
+    for i in range(len(x)):
+        ax2.plot(x[i, :, 0, 3], x[i, :, 1, 3], color=cols[i], ls=ls[i])
+        ax2.plot(x[i, -1, 0, 3], x[i, -1, 1, 3], "o", color=cols[i])
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("x [m]")
+    ax2.set_ylabel("y [m]")
+    ax2.set_title("top view (dot: end of pour)")
+    for k, d in enumerate(dirs):
+        ax2.plot([], [], color=COLORS[k], label=d)
+    ax2.legend(fontsize=7)
+    ax3 = fig.add_subplot(1, 3, 3)
+    R0 = x[:, :1, :3, :3]
+    rel = np.swapaxes(R0, -1, -2) @ x[:, :, :3, :3]
+    ang = np.linalg.norm(so3_log_np(rel), axis=-1)
+    for i in range(len(x)):
+        ax3.plot(np.degrees(ang[i]), color=cols[i], ls=ls[i])
+    ax3.set_xlabel("time step")
+    ax3.set_ylabel("rotation from start [deg]")
+    ax3.set_title("rotation from the start pose")
+    fig.suptitle(f"pouring: {data.n_demos} real demonstrations (T = {data.horizon})")
+    return save_figure(fig, out)
+
+
+def _label_metres(ax3d) -> None:
+    ax3d.set_xlabel("x [m]")
+    ax3d.set_ylabel("y [m]")
+    ax3d.set_zlabel("z [m]")
+
+
+class PouringTask(Task):
+    """SE(3) bottle trajectories: style (water / wine) and direction (Table II of the paper)."""
+
+    name = "pouring"
+    space = "SE3"
+    attribute_names = ("style", "direction")
+    extra_columns = (("ik_feasible", "IK ok %"),)
+
+    def data_dir(self) -> Path:
+        """``$MMFP_POURING_DIR`` if set (e.g. a clone outside the project folder), else ``tasks.pouring.data_dir``."""
+        import os
+
+        from mmfp.config import resolve_path
+
+        env = os.environ.get("MMFP_POURING_DIR")
+        return Path(env) if env else resolve_path(self.params, self.config()["data_dir"])
+
+    def text_sets(self):
+        return load_builtin_texts(self.name)
+
+    def build(self) -> TaskData:
+        cfg = self.config()
+        data_dir = self.data_dir()
+        x, attributes, demo_texts = load_pouring_arrays(data_dir, int(cfg["T"]), float(cfg["rotation_tolerance"]))
+        check_recorded_texts(self.text_sets()[0], attributes, demo_texts)
+        return builtin_task_data(self, x, attributes, {"style": list(STYLES), "direction": list(DIRECTIONS)},
+                                 int(cfg["T"]), (4, 4), meta={"data_dir": str(data_dir)})
+
+    def extra_metrics(self, data: TaskData, seen) -> dict[str, float | None]:
+        """``ik_feasible``: share of level-3 samples a Franka Panda follows within its limits (``ik`` in params);
+        ``ik_feasible_demos``: the same for the demonstrations."""
+        if "ik" not in self.params:
+            return {}
+        import torch
+
+        from mmfp.tasks.pouring_ik import IKConfig, PandaIK
+
+        cfg = IKConfig.from_params(self.params["ik"])
+        chosen = [x[: cfg.samples_per_text] for spec, x in seen if spec.level == 3]
+        if not chosen:
+            return {}
+        solver = PandaIK(cfg)
+        return {"ik_feasible": solver.feasible_fraction(torch.cat(chosen).numpy()),
+                "ik_feasible_demos": solver.feasible_fraction(data.trajectories.numpy())}
+
+    def draw(self, ax, x: np.ndarray, color, alpha: float = 0.5, lw: float = 0.8) -> None:
+        from mmfp.core.plotting import draw_se3_positions
+
+        draw_se3_positions(ax, x, [color] * len(x), frames_every=10**9, alpha=alpha)
+        _label_metres(ax)
+
+    def plot_demonstrations(self, data: TaskData, out) -> Path:
+        return _plot_pouring_demos(data, out)
+
+    def figure_texts(self, data: TaskData) -> list[str]:
+        levels = sorted({s.level for s in data.texts})
+        firsts = [data.texts_of_level(lv)[0].text for lv in levels]
+        return firsts + [s.text for s in data.texts_of_level(3)[:5]]

@@ -14,6 +14,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from mmfp.errors import DataValidationError
+from mmfp.tasks.base import Task, TaskData
+from mmfp.tasks.builtin import builtin_task_data, load_builtin_texts
 
 PASSAGES = ("upper", "lower", "left", "right")
 PASSAGE_ANGLES = {"right": 0.0, "upper": np.pi / 2, "left": np.pi, "lower": -np.pi / 2}
@@ -169,3 +171,93 @@ def generate_toy2d(cfg: dict) -> tuple[np.ndarray, list[dict[str, str]], Toy2DGe
             trajs.append(path)
             attrs.append({"passage": passage})
     return np.stack(trajs), attrs, geo
+
+
+# --------------------------------------------------------------------------------------
+# The task: data, geometric scorer, pictures
+# --------------------------------------------------------------------------------------
+
+
+def draw_toy2d(ax, paths: np.ndarray, geometry: Toy2DGeometry, colors=None, alpha: float = 0.9,
+               lw: float = 1.4) -> None:
+    """Paths (N, T, 2) over the obstacles, start and goal."""
+    import matplotlib.pyplot as plt
+
+    for c in geometry.centers:
+        ax.add_patch(plt.Circle(c, geometry.radius, color="0.6", zorder=0))
+    for i, p in enumerate(paths):
+        ax.plot(p[:, 0], p[:, 1], color=None if colors is None else colors[i], alpha=alpha, lw=lw)
+    ax.plot(*geometry.start, "ks", ms=7, label="start")
+    ax.plot(*geometry.goal, "k*", ms=11, label="goal")
+    ax.set_xlim(-1, 1)
+    ax.set_ylim(-1, 1)
+    ax.set_aspect("equal")
+
+
+class GeometricScorer:
+    """toy2d accuracy decided geometrically: ``path`` (valid: start, goal, no collision, in bounds) for
+    every sample, ``passage`` (the passage it takes) for texts that name one."""
+
+    classifier_accuracy: dict[str, float] = {}
+
+    def __init__(self, geometry: Toy2DGeometry) -> None:
+        self.geometry = geometry
+
+    def correct(self, x, attributes: dict[str, str]) -> dict[str, np.ndarray]:
+        xn = x.numpy()
+        out = {"path": self.geometry.is_valid_path(xn)}
+        if "passage" in attributes:
+            out["passage"] = self.geometry.passage_of(xn) == attributes["passage"]
+        return out
+
+
+class Toy2DTask(Task):
+    """2D navigation through one of four passages (Table I of the paper)."""
+
+    name = "toy2d"
+    space = "R2"
+    attribute_names = ("passage",)
+    report_robust_mmd = False  # the paper's Table I has no robust-MMD columns
+
+    def geometry(self) -> Toy2DGeometry:
+        return Toy2DGeometry.from_params(self.config())
+
+    def text_sets(self):
+        return load_builtin_texts(self.name)
+
+    def build(self) -> TaskData:
+        cfg = self.config()
+        x, attributes, geometry = generate_toy2d(cfg)
+        return builtin_task_data(self, x, attributes, {"passage": list(PASSAGES)}, int(cfg["T"]), (2,),
+                                 meta={"geometry": geometry})
+
+    def accuracy_columns(self) -> list[str]:
+        return ["path", "passage"]
+
+    @property
+    def uses_classifier(self) -> bool:
+        return False
+
+    def scorer(self, data: TaskData) -> GeometricScorer:
+        return GeometricScorer(data.meta["geometry"])
+
+    def new_axis(self, fig, rows: int, cols: int, k: int):
+        return fig.add_subplot(rows, cols, k)
+
+    def draw(self, ax, x: np.ndarray, color, alpha: float = 0.5, lw: float = 0.8) -> None:
+        draw_toy2d(ax, x, self.geometry(), [color] * len(x), alpha=alpha, lw=lw)
+
+    def plot_demonstrations(self, data: TaskData, out):
+        import matplotlib.pyplot as plt
+
+        from mmfp.core.plotting import COLORS, save_figure
+
+        fig, ax = plt.subplots(figsize=(5.2, 5))
+        names = data.attribute_values["passage"]
+        cols = [COLORS[names.index(a["passage"])] for a in data.attributes]
+        draw_toy2d(ax, data.trajectories.numpy(), data.meta["geometry"], cols)
+        for k, n in enumerate(names):
+            ax.plot([], [], color=COLORS[k], label=f"{n} passage")
+        ax.legend(loc="upper right", fontsize=7)
+        ax.set_title(f"toy2d: {data.n_demos} demonstrations (T = {data.horizon})")
+        return save_figure(fig, out)

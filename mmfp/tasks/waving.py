@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 
 from mmfp.errors import DataValidationError, MMFPError
+from mmfp.tasks.base import Task, TaskData
+from mmfp.tasks.builtin import builtin_task_data, load_builtin_texts
 
 DIRECTIONS = ("very left", "left", "front", "right", "very right")
 STYLES = ("very big", "big", "small")
@@ -416,3 +418,43 @@ def plot_waving(trajectories: np.ndarray, attributes: list[dict], out_path) -> N
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------
+# The task
+# --------------------------------------------------------------------------------------
+
+
+class WavingTask(Task):
+    """7-DoF Franka Panda waving: direction and style (Table III of the paper)."""
+
+    name = "waving"
+    space = "R7"
+    attribute_names = ("direction", "style")
+
+    def text_sets(self):
+        return load_builtin_texts(self.name)
+
+    def build(self) -> TaskData:
+        cfg = self.config()
+        x, attributes = generate_waving(cfg)
+        return builtin_task_data(self, x, attributes, {"direction": list(DIRECTIONS), "style": list(STYLES)},
+                                 int(cfg["T"]), (7,))
+
+    def new_axis(self, fig, rows: int, cols: int, k: int):
+        return fig.add_subplot(rows, cols, k)
+
+    def draw(self, ax, x: np.ndarray, color, alpha: float = 0.5, lw: float = 0.8) -> None:
+        """The hand's path (forward kinematics) seen from the front: y (robot's left) against height."""
+        p = end_effector_positions(np.asarray(x, dtype=np.float64))
+        for traj in p:
+            ax.plot(traj[:, 1], traj[:, 2], color=color, alpha=alpha, lw=lw)
+        ax.set_xlabel("y [m] (robot's left)")
+        ax.set_ylabel("z [m]")
+        ax.set_aspect("equal")
+
+    def plot_demonstrations(self, data: TaskData, out):
+        from pathlib import Path
+
+        plot_waving(data.trajectories.numpy().astype(np.float64), data.attributes, out)
+        return Path(out)
