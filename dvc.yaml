@@ -23,6 +23,7 @@ stages:
       - baselines
       - studies
       - configs
+      - user_tasks
     params:
       - params.yaml:
     outs:
@@ -50,12 +51,12 @@ stages:
   classifier:
     foreach: ${pipeline.tasks}
     do:
-      cmd: mmfp classifier --task ${item} --out artifacts/classifiers/${item}.pt
+      cmd: mmfp classifier --task ${item} --out artifacts/classifiers/${item}/scorer.pt
       deps:
         - artifacts/resolved/${item}/classifier.json
         - data/${item}
       outs:
-        - artifacts/classifiers/${item}.pt
+        - artifacts/classifiers/${item}/scorer.pt
 
   # stage 1 of the two-stage methods: one motion manifold per task and seed
   manifold:
@@ -103,8 +104,6 @@ stages:
       - artifacts/models/${item.model}/seed${item.seed}.pt
 
   # ---- evaluation: one metrics JSON per (task, method, seed) ----
-  # the scorer dep is the whole folder (a path cannot be built from TASK/METHOD to <task>.pt): a retrained
-  # scorer of one task marks every task's evaluations stale
   evaluate:
     matrix:
       model: ${pipeline.models}
@@ -116,7 +115,7 @@ stages:
     deps: &evaluate_deps
       - artifacts/resolved/${item.model}/../evaluate.json
       - artifacts/models/${item.model}/seed${item.seed}.pt
-      - artifacts/classifiers
+      - artifacts/classifiers/${item.model}/../scorer.pt
     metrics: &evaluate_metrics  # in git (small): the tables can be rebuilt from a clone without the DVC cache
       - metrics/${item.model}/seed${item.seed}.json:
           cache: false

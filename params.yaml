@@ -42,6 +42,9 @@ text:
   cache_dir: .cache/text_embeddings
   batch_size: 64
 
+# your own tasks (`mmfp task import NAME ...`), one folder each; found by name like the built-in ones below
+imported_tasks_dir: user_tasks
+
 tasks:
   toy2d:
     seed: 0

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -33,7 +34,7 @@ def pouring(params):
 TINY_PROFILE = "tiny"  # configs/profiles/tiny.yaml: tiny widths and budgets
 
 
-def tiny_params_file(tmp_dir, steps: int | None = None) -> "Path":
+def tiny_params_file(tmp_dir, steps: int | None = None) -> Path:
     """A params.yaml in ``tmp_dir`` that composes as the repository's under the ``tiny`` profile (everything
     it writes stays in tmp_dir): a copy of params.yaml with ``profile: tiny`` and absolute pouring data and
     text cache paths, beside a copy of ``configs/`` (the tuned layers and the profiles). ``steps`` replaces the

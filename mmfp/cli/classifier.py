@@ -14,7 +14,7 @@ def add_parser(sub) -> None:
     clf = sub.add_parser("classifier", help="train a task's attribute classifiers (a task scored geometrically, "
                          "e.g. toy2d, gets a small record instead): the scorer of its accuracy columns")
     clf.add_argument("--task", required=True)
-    clf.add_argument("--out", default=None, help="checkpoint (default: evaluation.classifier_dir/<task>.pt)")
+    clf.add_argument("--out", default=None, help="checkpoint (default: evaluation.classifier_dir/<task>/scorer.pt)")
     add_common(clf)
     clf.set_defaults(handler=cmd_classifier)
 

@@ -142,7 +142,7 @@ def classifier_path(params, task_name: str) -> Path:
     from mmfp.config import resolve_path
 
     folder = resolve_path(params, params.get("evaluation", {}).get("classifier_dir", "artifacts/classifiers"))
-    return folder / f"{task_name}.pt"
+    return folder / task_name / "scorer.pt"
 
 
 class ClassifierScorer:

@@ -25,9 +25,9 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Iterable, Mapping
 
-from mmfp.config import REPO_ROOT, section
+from mmfp.config import REPO_ROOT
 from mmfp.errors import MMFPError
 from mmfp.pipeline import code_deps
 
@@ -114,29 +114,19 @@ def task_methods(params: Mapping[str, Any], task: str) -> list[str]:
 
 
 def _task(params: Mapping[str, Any], name: str):
-    """The task object (``mmfp.tasks.get_task``) or, with the older loader, ``None``."""
     from mmfp import tasks
 
-    get_task = getattr(tasks, "get_task", None)
-    return get_task(name, params) if get_task is not None else None
+    return tasks.get_task(name, params)
 
 
 def _task_names(params: Mapping[str, Any]) -> list[str]:
     from mmfp import tasks
 
-    try:
-        return list(tasks.task_names(params))
-    except TypeError:  # older signature: task_names()
-        return list(tasks.task_names())
+    return list(tasks.task_names(params))
 
 
 def _task_space(params: Mapping[str, Any], name: str) -> str:
-    task = _task(params, name)
-    if task is not None and getattr(task, "space", ""):
-        return str(task.space)
-    from mmfp import tasks
-
-    return tasks.load(name, params).space
+    return str(_task(params, name).space)
 
 
 def check_pipeline(params: Mapping[str, Any]) -> list[str]:
@@ -219,12 +209,9 @@ def validate_pipeline(params: Mapping[str, Any]) -> None:
 # ---- composed configuration per stage -----------------------------------------------------------------------
 def merged(params: Mapping[str, Any], group: str, name: str | None, task: str) -> dict[str, Any]:
     """``params[group][name].default`` updated with its ``task`` block (``mmfp.config.merged_section``)."""
-    import mmfp.config as config
+    from mmfp.config import merged_section
 
-    fn: Callable[..., dict[str, Any]] | None = getattr(config, "merged_section", None)
-    if fn is None:
-        from mmfp.pipeline.runner import merged_section as fn
-    return fn(params, group, name, task)
+    return merged_section(params, group, name, task)
 
 
 def _public(params: Mapping[str, Any], key: str, default: Any = None) -> Any:
@@ -235,10 +222,7 @@ def _public(params: Mapping[str, Any], key: str, default: Any = None) -> Any:
 
 def task_config(params: Mapping[str, Any], name: str) -> dict[str, Any]:
     """The configuration that determines a task's data (``Task.config()``, else ``tasks.<name>``)."""
-    task = _task(params, name)
-    if task is not None:
-        return task.config()
-    return section(params, "tasks", name)
+    return _task(params, name).config()
 
 
 def _display(path: Path, root: Path) -> str:
@@ -296,14 +280,9 @@ def _method_section(params: Mapping[str, Any], method: str, task: str) -> dict[s
 
 
 def _task_module(name: str) -> str:
-    try:
-        from mmfp.tasks.registry import task_module
-    except ImportError:
-        return f"mmfp.tasks.{name}"
-    try:
-        return task_module(name)
-    except (KeyError, MMFPError):
-        return f"mmfp.tasks.{name}"
+    from mmfp.tasks.registry import task_module
+
+    return task_module(name)
 
 
 def _method_module(name: str) -> str:
@@ -358,7 +337,8 @@ class Resolver:
                 "task": tcfg, "manifold": merged(p, "manifold", None, task), "threads": _public(p, "threads")},
                 methods=["manifold"]),
             "evaluate": self.blob("evaluate", task, {
-                "task": tcfg, "evaluation": _public(p, "evaluation", {}), "ik": _public(p, "ik", {}),
+                "task": tcfg, "evaluation": _public(p, "evaluation", {}),
+                **{key: _public(p, key, {}) for key in _task(p, task).evaluation_sections},
                 "text": _public(p, "text", {}), "threads": _public(p, "threads")}),
             "report": self.blob("report", task, {"task": tcfg, "rows": rows, "seeds": _public(p, "seeds", [])},
                                 inputs=False),

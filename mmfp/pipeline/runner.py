@@ -11,7 +11,7 @@ import torch
 
 from mmfp import tasks
 from mmfp.pipeline import tracking
-from mmfp.config import merged_section, params_hash, section  # noqa: F401  (merged_section: callers import it here)
+from mmfp.config import merged_section, params_hash
 from mmfp.errors import MMFPError
 from mmfp.methods.base import MotionMethod, TaskSpec, space_kind
 from mmfp.methods.checkpoint import load_checkpoint

@@ -7,7 +7,6 @@ import warnings
 from typing import Any
 
 import lightning as L
-import torch
 from torch.utils.data import DataLoader, Dataset
 
 from mmfp.methods.base import LossModule

@@ -10,17 +10,10 @@ from mmfp.errors import MMFPError
 
 
 def pipeline_rows(params: Any, task: str) -> list[str]:
-    """The methods the pipeline trains on ``task``, in the order of ``pipeline.models`` then
-    ``pipeline.latent_models`` (entries ``task/method``): the rows of its table."""
-    pipe = params.get("pipeline", {}) or {}
-    if "methods" in pipe and isinstance(pipe["methods"], dict):  # older layout: task -> [methods]
-        return list(pipe["methods"].get(task, []))
-    rows = []
-    for entry in list(pipe.get("models", [])) + list(pipe.get("latent_models", [])):
-        t, _, method = str(entry).partition("/")
-        if t == task and method not in rows:
-            rows.append(method)
-    return rows
+    """The methods the pipeline trains on ``task`` (the rows of its table), in list order."""
+    from mmfp.pipeline.resolve import task_methods
+
+    return task_methods(params, task)
 
 
 def build_report(params: Any, task_name: str, metrics_dir: Path, out: Path, from_mlflow: bool = False,
@@ -42,6 +35,8 @@ def build_report(params: Any, task_name: str, metrics_dir: Path, out: Path, from
             raise MMFPError(f"no metrics files under {Path(metrics_dir) / task.name}; run `dvc repro` or `mmfp evaluate --out`")
         df = collect_from_files(files, scalars)
     rows = pipeline_rows(params, task.name)
+    if rows:  # metrics files of methods the pipeline no longer trains must not mix in
+        df = df[df["method"].isin(rows)]
     summary = summarise(df, task, rows)
     previous_csv = Path(out) / f"{task.name}.csv"
     if keep_previous and previous_csv.is_file():

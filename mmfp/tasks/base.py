@@ -165,6 +165,7 @@ class Task:
     attribute_names: tuple[str, ...] = ()  # in the order of the accuracy columns
     report_robust_mmd: bool = True  # robust-MMD columns in the result table
     extra_columns: tuple[tuple[str, str], ...] = ()  # (metric key of EvalResult.extra, table header)
+    evaluation_sections: tuple[str, ...] = ()  # top-level config sections its extra metrics read (pouring: "ik")
     min_paraphrases: tuple[int, int] = (5, 3)  # training / held-out paraphrases required per text
 
     def __init__(self, params: Any) -> None:

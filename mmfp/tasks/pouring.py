@@ -241,6 +241,7 @@ class PouringTask(Task):
     space = "SE3"
     attribute_names = ("style", "direction")
     extra_columns = (("ik_feasible", "IK ok %"),)
+    evaluation_sections = ("ik",)
 
     def data_dir(self) -> Path:
         """``$MMFP_POURING_DIR`` if set (e.g. a clone outside the project folder), else ``tasks.pouring.data_dir``."""

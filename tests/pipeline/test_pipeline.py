@@ -20,7 +20,7 @@ from mmfp.pipeline.resolve import TASK_STAGES, check_pipeline, pipeline_models
 from mmfp.reporting.tables import CSV_HEADER
 
 DVC = str(Path(sys.executable).parent / "dvc")
-SOURCES = ("mmfp", "baselines", "studies", "configs")  # the resolve stage's deps
+SOURCES = ("mmfp", "baselines", "studies", "configs", "user_tasks")  # the resolve stage's deps
 
 
 def _dvc_yaml() -> dict:

@@ -15,7 +15,7 @@ from mmfp.config import load_params  # noqa: E402
 from mmfp.errors import DataValidationError  # noqa: E402
 from mmfp.tasks import waving  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 # Franka Panda joint acceleration limits (rad/s^2, Franka datasheet; not in the URDF)
 PANDA_ACCEL_LIMITS = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
 
