@@ -7,7 +7,7 @@ from mmfp.tuning.space import Choice, Float, Int, Repeat, SearchSpace
 
 TASKS = {"ddpm": ("toy2d", "pouring", "waving"), "fm": ("toy2d", "waving"), "rfm": ("pouring",)}
 
-# Training steps per trial. These three studies ran (session 5) at 1500 steps, half the pipeline's budget: their
+# Training steps per trial. These three studies ran at 1500 steps, half the pipeline's budget: their
 # bests did not hold up at the full budget on ddpm-pouring (docs/tuning.md). Every other study trains at the
 # pipeline's own steps (no override), so a trial ranks settings as the pipeline will train them.
 SHORT_BUDGET_STEPS = {("ddpm", "toy2d"): 1500, ("fm", "toy2d"): 1500, ("ddpm", "pouring"): 1500}

@@ -46,7 +46,7 @@ def _load_model(path: str):  # -> SentenceTransformer
     except Exception as exc:
         raise MMFPError(
             f"cannot load sentence-transformers model {path!r} ({type(exc).__name__}); "
-            "set text.model to a local model folder (this machine is offline)"
+            "set text.model to a local model folder (no download is attempted offline)"
         ) from None
 
 

@@ -92,7 +92,7 @@ def sampler_seed(study_seed: int, n_trials_stored: int, worker_salt: str = "", s
     so that studies of one method family on different tasks do not draw the same random start-up trials
     (reproducible either way). A process that resumes a study, or one of several workers, gets a seed mixed
     with the number of trials already stored and its worker id: with one fixed seed, every resumed or parallel
-    process would replay the same random start-up trials (seen here: a resumed study re-ran an earlier
+    process would replay the same random start-up trials (observed: a resumed study re-ran an earlier
     trial's parameters exactly).
     """
     import zlib
