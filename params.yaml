@@ -116,6 +116,14 @@ tasks:
     wave_window: [0.35, 0.65]  # fraction of T inside every demo's steady wave (checks, features)
     limit_margin: 0.05         # rad kept from every joint limit (validated)
 
+# long trainings (`mmfp train`, `mmfp train-manifold`, their DVC stages) write a resume file every checkpoint_every
+# optimiser steps (0: off) under resume_dir, keyed by the stage's task, method, seed and params hash; after a kill,
+# the same command continues from it (final weights bitwise those of an uninterrupted run); deleted when done.
+# Not part of any stage's identity (changing it reruns nothing).
+training:
+  checkpoint_every: 1000
+  resume_dir: artifacts/resume
+
 mlflow:
   tracking_uri: sqlite:///mlflow.db
   artifact_root: mlartifacts
@@ -300,6 +308,8 @@ methods:
 # to float32, ~4 ms less per text on one thread); float32 gives MMFP.sample's numbers exactly. Evaluation: float32.
 sampling:
   text_dtype: bfloat16
+  chunk_size: 4096  # samples per chunk of `mmfp sample` (rounded up to a multiple of 16), streamed to --out
+  memory_fraction: 0.5  # `mmfp sample` refuses a -n whose samples need more than this share of available memory
 
 evaluation:
   n_samples: 100
@@ -339,3 +349,10 @@ study:
   # Optuna's append-only journal, a text file kept in git: a study survives a lost machine and resumes from
   # any clone; several local workers share it (file lock). Machines: an RDB URL (postgresql://...).
   storage: journal:studies/optuna.journal
+  # a trial whose worker died (killed, machine lost) is failed and retried once, on every storage: at once when
+  # its worker process on this host is gone, else when its heartbeat (every heartbeat_interval s) is older than
+  # grace_period s. Only COMPLETE and PRUNED trials count toward n_trials; a process gives up after
+  # max_failed_trials failed trials (trials that raised).
+  heartbeat_interval: 30
+  grace_period: 90
+  max_failed_trials: 10

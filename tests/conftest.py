@@ -83,3 +83,64 @@ def encoder(tiny):
     from mmfp.text.encoder import TextEncoder
 
     return TextEncoder.from_params(tiny)
+
+
+# A real PostgreSQL server on a loopback port, in a temporary folder, stopped at the end (slow-tier tests of
+# studies on PostgreSQL: tests/tuning/test_study_postgres.py, tests/reliability/test_study_resume.py).
+def _pg_bin(name: str) -> str | None:
+    import glob
+    import shutil
+
+    found = shutil.which(name)
+    if found:
+        return found
+    candidates = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
+    return candidates[-1] if candidates else None
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture()
+def postgres_url():
+    import shutil
+    import subprocess
+    import tempfile
+    import time
+
+    initdb, pg_ctl = _pg_bin("initdb"), _pg_bin("pg_ctl")
+    if not (initdb and pg_ctl):
+        pytest.fail("PostgreSQL server binaries not found: apt-get install postgresql (CI's .ci/run does)")
+    root = Path(tempfile.mkdtemp(prefix="mmfp-pg-"))  # not under pytest's 0700 root-owned folder
+    data, sock = root / "data", root / "sock"
+    sock.mkdir()
+    as_user: list[str] = []
+    if os.geteuid() == 0:  # initdb refuses to run as root
+        as_user = ["runuser", "-u", "postgres", "--"]
+        shutil.chown(root, "postgres")
+        shutil.chown(sock, "postgres")
+    port = _free_port()
+    subprocess.run(as_user + [initdb, "-D", str(data), "-U", "mmfp", "--auth=trust", "-E", "UTF8"], check=True,
+                   capture_output=True)
+    subprocess.run(as_user + [pg_ctl, "-D", str(data), "-l", str(root / "server.log"), "-w", "-o",
+                              f"-p {port} -h 127.0.0.1 -k {sock}", "start"], check=True, capture_output=True)
+    try:
+        import psycopg
+
+        for _ in range(50):
+            try:
+                conn = psycopg.connect(host="127.0.0.1", port=port, user="mmfp", dbname="postgres", autocommit=True)
+                break
+            except psycopg.OperationalError:
+                time.sleep(0.2)
+        conn.execute("CREATE DATABASE studies")
+        conn.close()
+        yield f"postgresql://mmfp@127.0.0.1:{port}/studies"
+    finally:
+        subprocess.run(as_user + [pg_ctl, "-D", str(data), "-m", "fast", "-w", "stop"], capture_output=True)
+        shutil.rmtree(root, ignore_errors=True)

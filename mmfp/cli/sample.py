@@ -15,7 +15,9 @@ def add_parser(sub) -> None:
     sample.add_argument("--run", default=None, help="MLflow run id (default: newest finished run)")
     sample.add_argument("--checkpoint", default=None, help="a checkpoint file instead of a run")
     sample.add_argument("--text", required=True)
-    sample.add_argument("-n", type=int, default=100)
+    sample.add_argument("-n", type=int, default=100,
+                        help="number of samples (drawn in chunks of sampling.chunk_size, streamed to --out; a request "
+                             "that would not fit in memory or on disk is refused)")
     sample.add_argument("--seed", type=int, default=0)
     sample.add_argument("--out", default=None, help="write trajectories to FILE.npz")
     sample.add_argument("--plot", default=None, help="draw the samples to FILE.png")
@@ -38,9 +40,9 @@ def cmd_sample(args: argparse.Namespace) -> int:
     s = sample_text(params, args.task, args.method, args.text, args.n, args.seed, args.run,
                     Path(args.checkpoint) if args.checkpoint else None, out, plot)
     if s.npz is not None:
-        print(f"wrote {s.npz} ({tuple(s.trajectories.shape)})")
+        print(f"wrote {s.npz} ({tuple(s.shape)})")
     if s.png is not None:
         print(f"wrote {s.png}")
     if s.npz is None and s.png is None:
-        print(f"sampled {tuple(s.trajectories.shape)} from run {s.run_id}; pass --out FILE.npz or --plot FILE.png to keep them")
+        print(f"sampled {tuple(s.shape)} from run {s.run_id}; pass --out FILE.npz or --plot FILE.png to keep them")
     return 0

@@ -16,7 +16,8 @@ def add_parser(sub) -> None:
         sp = ssub.add_parser(name, help="run trials, with --workers processes on this machine" if name == "launch" else
                              "run trials in this one process: start one per machine on a shared --storage URL")
         sp.add_argument("name")
-        sp.add_argument("--n-trials", type=int, default=None, help="total finished trials to reach (default: the study's)")
+        sp.add_argument("--n-trials", type=int, default=None,
+                        help="COMPLETE + PRUNED trials to reach (failed ones do not count; default: the study's)")
         sp.add_argument("--timeout", type=float, default=None, help="seconds")
         sp.add_argument("--storage", default=None, help="default: params.yaml study.storage (journal:studies/optuna.journal); "
                         "any RDB URL (sqlite:///..., postgresql://...) or journal:FILE")

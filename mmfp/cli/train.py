@@ -1,4 +1,9 @@
-"""``mmfp train`` and ``mmfp train-manifold``: one MLflow run per stage; they print the run id."""
+"""``mmfp train`` and ``mmfp train-manifold``: one MLflow run per stage; they print the run id.
+
+Everything that can be checked is checked before a run opens (method and manifold configs, the task, the text
+model, the writability of ``--out``, ``--manifold`` and the MLflow store), so a rejected command leaves no run.
+A long training writes a resume file every ``training.checkpoint_every`` steps; after a kill (SIGTERM: exit 143,
+the run KILLED) the same command continues from it."""
 
 from __future__ import annotations
 
@@ -44,13 +49,17 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_train_manifold(args: argparse.Namespace) -> int:
     from mmfp import tasks
-    from mmfp.pipeline.runner import get_or_train_manifold
+    from mmfp.config import merged_section
+    from mmfp.methods.manifold import ManifoldConfig
+    from mmfp.pipeline.runner import check_outputs, get_or_train_manifold
 
     params = load(args)
     threads(params)
-    data = tasks.load(tasks.check_task_name(args.task, params), params)
+    task = tasks.check_task_name(args.task, params)
+    ManifoldConfig.from_dict(merged_section(params, "manifold", None, task))  # before any run or data
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_outputs(params, task, [out])  # creates out's folder; one line when it (or the store) is not writable
+    data = tasks.load(task, params)
     model, run_id = get_or_train_manifold(params, data, args.seed, progress=not args.no_progress, out=out)
     if not out.exists():
         model.save(out)

@@ -23,6 +23,7 @@ from typing import Any, Iterable, Mapping
 import yaml
 
 from mmfp.config import overrides as ov
+from mmfp.config.sections import check_tree
 from mmfp.errors import MMFPError
 
 REPO_ROOT = Path(__file__).resolve().parent.parent.parent
@@ -85,6 +86,7 @@ def load_params(path: str | Path | None = None, overrides: Iterable[str] | None 
         raise MMFPError(f"params file not found: {p}; pass --params or run from the repository root")
     root = p.resolve().parent
     tree = read_mapping(p, p.name)
+    check_tree(tree, p.name)
     sets = [ov.parse_assignment(item, "--set") for item in overrides or []]
     profile_sets = [a for a in sets if a.key == (PROFILE_KEY,)]
     sets = [a for a in sets if a.key != (PROFILE_KEY,)]
@@ -100,6 +102,7 @@ def load_params(path: str | Path | None = None, overrides: Iterable[str] | None 
     if PROFILE_KEY in tree or name != NO_PROFILE:
         tree[PROFILE_KEY] = name
     ov.apply(tree, sets, "--set")
+    check_tree(tree, "the composed params")
     return Params(tree, root=root, layers=layers)
 
 
@@ -146,18 +149,27 @@ def profile_file(root: Path, name: str, source: str = "profile") -> Path:
 def read_mapping(path: Path, name: str) -> dict[str, Any]:
     """A YAML file that must hold a mapping (an empty file is ``{}``); one-line errors."""
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or type(exc).__name__
-        raise MMFPError(f"{name}: not valid YAML{where}: {problem}") from None
+        problem = getattr(exc, "problem", None) or ov._first_line(exc)
+        raise MMFPError(f"{name}: not valid YAML{where}: {problem}; fix the file or restore it from git") from None
+    except UnicodeDecodeError as exc:
+        raise MMFPError(f"{name}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
+                        f"a params file is YAML text: fix the file or restore it from git") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # !!float abc, too deep a nesting
+        raise MMFPError(f"{name}: not valid YAML ({type(exc).__name__}: {ov._first_line(exc)[:120]}); "
+                        f"fix the file or restore it from git") from None
     except OSError as exc:
         raise MMFPError(f"{name}: cannot read: {exc.strerror or exc}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise MMFPError(f"{name}: expected a mapping of params sections, got a {type(data).__name__}")
+        raise MMFPError(f"{name}: expected a mapping of params sections, got a {type(data).__name__}; "
+                        f"a params file is a YAML mapping such as `tasks: {{...}}`")
+    if not ov.acyclic(data):
+        raise MMFPError(f"{name}: a value refers to itself (a YAML alias inside its own anchor); write it out")
     return data
 
 

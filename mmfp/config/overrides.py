@@ -17,6 +17,7 @@ Rules
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -57,13 +58,26 @@ def split_key(dotted: str, source: str) -> tuple[str, ...]:
 def parse_assignment(item: str, source: str = "--set") -> Assignment:
     """``"a.b.c=value"`` (the value read as YAML: ``3``, ``1e-3``, ``[64, 64]``, ``none``)."""
     if "=" not in item:
-        raise MMFPError(f"bad override {item!r} ({source}): expected key=value, e.g. tasks.toy2d.seed=3")
+        raise MMFPError(f"bad override {_short(item)} ({source}): expected key=value, e.g. tasks.toy2d.seed=3")
     key, raw = item.split("=", 1)
     try:
         value = yaml.safe_load(raw)
-    except yaml.YAMLError as exc:
-        raise MMFPError(f"bad override {item!r} ({source}): the value is not valid YAML ({_first_line(exc)})") from None
+    except (yaml.YAMLError, ValueError, TypeError, OverflowError, RecursionError) as exc:  # !!float abc: ValueError
+        raise MMFPError(f"bad override {_short(item)} ({source}): the value is not valid YAML ({_first_line(exc)[:120]})") from None
+    if not acyclic(value):
+        raise MMFPError(f"bad override {_short(item)} ({source}): the value refers to itself (a YAML alias inside "
+                        f"its own anchor); write the value out")
     return Assignment(split_key(key, source), value, source)
+
+
+def acyclic(value: Any, _path: tuple[int, ...] = ()) -> bool:
+    """Whether a YAML value is a tree (``&a [*a]`` makes a list that contains itself)."""
+    if not isinstance(value, (list, dict)):
+        return True
+    if id(value) in _path:
+        return False
+    children = value.values() if isinstance(value, dict) else value
+    return all(acyclic(v, (*_path, id(value))) for v in children)
 
 
 def flatten(mapping: Mapping[str, Any], source: str, prefix: tuple[str, ...] = ()) -> list[Assignment]:
@@ -88,7 +102,11 @@ def apply(tree: Tree, items: Mapping[str, Any] | Iterable[str] | Iterable[Assign
         assignments = flatten(items, source)
     else:
         listed = list(items)
-        assignments = [a if isinstance(a, Assignment) else parse_assignment(a, source) for a in listed]
+        assignments = []
+        for item in listed:
+            a = item if isinstance(item, Assignment) else parse_assignment(item, source)
+            # a mapping value (``--set 'manifold.default={latent_dim: 4}'``) sets the keys it names
+            assignments += flatten(a.value, a.source, a.key) if isinstance(a.value, Mapping) else [a]
     for a in sorted(assignments, key=lambda a: -a.n_wildcards):  # stable: file order among equals
         assign(tree, a)
 
@@ -99,7 +117,9 @@ def assign(tree: Tree, a: Assignment) -> None:
     if not targets:
         what = "matches no section" if a.n_wildcards else "see params.yaml for the valid keys"
         raise MMFPError(f"unknown params key {a.dotted!r} ({a.source}); {what}")
+    _check_finite(a.value, a)
     for parts in targets:
+        _check_kind(tree, parts, a)
         _set(tree, parts, a.value, a)
 
 
@@ -167,6 +187,69 @@ def _set(tree: Tree, parts: Sequence[str], value: Any, a: Assignment) -> None:
         if not isinstance(node, dict):
             raise MMFPError(f"params key {a.dotted!r} ({a.source}): {part!r} is a value, not a section")
     node[parts[-1]] = value
+
+
+def _check_finite(value: Any, a: Assignment) -> None:
+    """``.inf`` and ``.nan`` are no params value (they would surface as a non-finite loss at step 1)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise MMFPError(f"params key {a.dotted!r} ({a.source}): {value} is not a finite number; give a finite value")
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            _check_finite(v, a)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean (true/false)"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    if isinstance(value, Mapping):
+        return "a section"
+    return "a string" if isinstance(value, str) else f"a {type(value).__name__}"
+
+
+def _is_number_text(value: Any) -> bool:
+    """YAML 1.1 reads ``1e-4`` (no dot) as a string; :func:`~mmfp.config.typed.coerce` converts it."""
+    try:
+        return isinstance(value, str) and math.isfinite(float(value))
+    except ValueError:
+        return False
+
+
+def _check_kind(tree: Tree, parts: Sequence[str], a: Assignment) -> None:
+    """A value must keep the kind of the one it replaces (or of the ``default`` block's value for a new task key):
+    a section stays a section, a number a number, a boolean a boolean, a list a list. ``null`` replaces anything."""
+    found, old = _walk(tree, parts)
+    if not found and len(parts) >= 2:
+        found, old = _walk(tree, (*parts[:-2], DEFAULT_BLOCK, parts[-1]))
+    new = a.value
+    if not found or old is None or new is None:
+        return
+    where = f"params key {'.'.join(parts)!r} ({a.source})"
+    if isinstance(old, Mapping):
+        if not isinstance(new, Mapping):
+            keys = ", ".join(str(k) for k in list(old)[:3]) or "KEY"
+            raise MMFPError(f"{where} is a section (keys {keys}...), not a value; set one of its keys instead, "
+                            f"e.g. {'.'.join(parts)}.{next(iter(old), 'KEY')}=VALUE")
+        return
+    if isinstance(old, bool):
+        ok = isinstance(new, bool)
+    elif isinstance(old, (int, float)):
+        ok = (isinstance(new, (int, float)) and not isinstance(new, bool)) or _is_number_text(new)
+    elif isinstance(old, (list, tuple)):
+        ok = isinstance(new, (list, tuple))
+    else:  # a string: any single value
+        ok = not isinstance(new, (list, tuple, Mapping))
+    if not ok:
+        raise MMFPError(f"{where}: {_short(new)} is {_kind(new)}, but the key holds {_kind(old)} ({_short(old)}); "
+                        f"give {_kind(old)}")
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _first_line(exc: Exception) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -50,3 +51,51 @@ def params_hash(obj: Any) -> str:
     """A short, stable hash of a params subtree (for run lookup and MLflow tags)."""
     blob = json.dumps(obj, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:12]
+
+
+# The sections that hold sections (``*``: every key at that level); each must be a mapping.
+MAPPING_SECTIONS: tuple[tuple[str, ...], ...] = (
+    ("pipeline",), ("text",), ("tasks",), ("tasks", "*"), ("mlflow",), ("manifold",), ("manifold", "*"),
+    ("methods",), ("methods", "*"), ("methods", "*", "*"), ("sampling",), ("evaluation",),
+    ("evaluation", "classifier"), ("ik",), ("study",),
+)
+
+
+def check_tree(tree: Mapping[str, Any], source: str) -> None:
+    """The composed params' shape, with one-line errors naming the key: every section of
+    :data:`MAPPING_SECTIONS` present is a mapping (an empty block below the top level may be left empty), and
+    every number is finite (``.inf`` and ``.nan`` are refused wherever they are)."""
+    for pattern in MAPPING_SECTIONS:
+        for key, value in _matches(tree, pattern):
+            if isinstance(value, Mapping) or (value is None and len(key) > 1):
+                continue
+            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+            raise MMFPError(f"{source}: params key {'.'.join(key)!r} must be a mapping of keys, got "
+                            f"{type(value).__name__} {shown}; write it as a block of keys as in the repository's "
+                            f"params.yaml")
+    _check_finite(tree, (), source)
+
+
+def _matches(node: Any, pattern: tuple[str, ...], prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], Any]]:
+    if not pattern:
+        return [(prefix, node)]
+    if not isinstance(node, Mapping):
+        return []
+    head, rest = pattern[0], pattern[1:]
+    keys = [k for k in node if k != "*"] if head == "*" else [head] if head in node else []
+    out: list[tuple[tuple[str, ...], Any]] = []
+    for k in keys:
+        out += _matches(node[k], rest, (*prefix, str(k)))
+    return out
+
+
+def _check_finite(node: Any, key: tuple[str, ...], source: str) -> None:
+    if isinstance(node, Mapping):
+        for k, v in node.items():
+            _check_finite(v, (*key, str(k)), source)
+    elif isinstance(node, (list, tuple)):
+        for i, v in enumerate(node):
+            _check_finite(v, (*key, f"[{i}]") if key else (f"[{i}]",), source)
+    elif isinstance(node, float) and not math.isfinite(node):
+        dotted = ".".join(key).replace(".[", "[")
+        raise MMFPError(f"{source}: params key {dotted!r} is {node}; give a finite number")

@@ -6,6 +6,7 @@ them, and each value is converted to its field's type (YAML reads ``1e-4`` as a 
 
 from __future__ import annotations
 
+import math
 import typing
 from dataclasses import fields
 from typing import Any, Mapping, TypeVar
@@ -28,11 +29,19 @@ def from_mapping(cls: type[T], raw: Mapping[str, Any]) -> T:
 
 
 def coerce(owner: str, key: str, value: Any, hint: Any) -> Any:
-    """Convert a params value to the field's type, or fail naming ``owner.key``."""
+    """Convert a params value to the field's type, or fail naming ``owner.key``: numbers must be finite
+    (``.inf``, ``.nan`` and ``1e400`` are refused), a ``tuple[X, ...]`` field takes a list of X."""
     try:
         if hint is float:
-            return float(value)
-        if hint is int and not isinstance(value, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise TypeError
+            out = float(value)
+            if not math.isfinite(out):
+                raise MMFPError(f"{owner}.{key}: {value!r} is not a finite number; give a finite value")
+            return out
+        if hint is int:
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise TypeError
             if isinstance(value, float) and not value.is_integer():
                 raise ValueError
             return int(value)
@@ -41,9 +50,26 @@ def coerce(owner: str, key: str, value: Any, hint: Any) -> Any:
                 return value
             raise ValueError
         if hint is str:
+            if isinstance(value, (list, tuple, dict)):
+                raise TypeError
             return str(value)
+        if typing.get_origin(hint) is tuple:
+            args = typing.get_args(hint)
+            if not isinstance(value, (list, tuple)):
+                raise TypeError
+            if len(args) == 2 and args[1] is Ellipsis:
+                return tuple(coerce(owner, key, v, args[0]) for v in value)
+            if len(args) != len(value):
+                raise ValueError
+            return tuple(coerce(owner, key, v, a) for v, a in zip(value, args))
         if isinstance(value, list):
             return tuple(value)
         return value
-    except (TypeError, ValueError):
-        raise MMFPError(f"{owner}.{key}: {value!r} is not a valid {getattr(hint, '__name__', hint)}") from None
+    except (TypeError, ValueError, OverflowError):
+        what = getattr(hint, "__name__", None) if typing.get_origin(hint) is None else None
+        raise MMFPError(f"{owner}.{key}: {_short(value)} is not a valid {what or hint}") from None
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -120,9 +120,13 @@ def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeCla
         except Exception:  # noqa: BLE001 - a corrupt or unsafe file is retrained over
             blob = None
         if isinstance(blob, dict) and blob.get("config") == asdict(cfg) and blob.get("data") == fingerprint:
-            clf.load_state_dict(blob["state_dict"])
-            clf.eval()
-            return clf, dict(blob["test_accuracy"])
+            try:
+                clf.load_state_dict(blob["state_dict"])
+                clf.eval()
+                return clf, {str(k): float(v) for k, v in dict(blob["test_accuracy"]).items()}
+            except Exception:  # noqa: BLE001 - wrong keys or shapes: retrained over, like an unreadable file
+                clf = AttributeClassifier(data.space, data.horizon, tuple(data.trajectories.shape[2:]),
+                                          data.attribute_values, cfg)
     acc = clf.fit(data.trajectories, data.attributes)
     clf.eval()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -71,33 +71,54 @@ def protocol_texts(data: TaskData) -> list[EvalText]:
 
 def texts_from_file(path: Path, data: TaskData) -> list[EvalText]:
     """A JSON list of {"text": ..., <attribute>: <value>}; validated against the task's attributes."""
+    from mmfp.text.encoder import check_text
+
+    p = Path(path)
+    if p.is_dir():
+        raise MMFPError(f"texts file {path} is a folder; give a JSON file such as my_texts.json")
     try:
-        raw = json.loads(Path(path).read_text())
+        raw = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise MMFPError(f"texts file not found: {path}") from None
+    except UnicodeDecodeError as exc:
+        raise MMFPError(f"texts file {path} is not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset "
+                        f"{exc.start}); save it as UTF-8 JSON") from None
     except json.JSONDecodeError as exc:
         raise MMFPError(f"texts file {path} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise MMFPError(f"texts file {path}: JSON nested too deeply; expected a list of objects") from None
+    except OSError as exc:
+        raise MMFPError(f"texts file {path}: cannot read it ({exc.strerror or type(exc).__name__})") from None
     if not isinstance(raw, list) or not raw:
         raise MMFPError(f"texts file {path}: expected a non-empty JSON list of objects with a 'text' key")
     out = []
     for k, item in enumerate(raw):
         if not isinstance(item, dict) or not isinstance(item.get("text"), str) or not item["text"].strip():
             raise MMFPError(f"texts file {path}: entry {k} needs a non-empty string 'text'")
+        try:
+            check_text(item["text"])
+        except MMFPError as exc:
+            raise MMFPError(f"texts file {path}: entry {k}: {exc}") from None
         attrs = {}
         for key, val in item.items():
             if key == "text":
                 continue
             if key not in data.attribute_values:
-                raise MMFPError(f"texts file {path}: entry {k} has unknown attribute {key!r}; "
+                raise MMFPError(f"texts file {path}: entry {k} has unknown attribute {_short(key)}; "
                                 f"{data.name} has {', '.join(data.attribute_values)}")
-            if val not in data.attribute_values[key]:
-                raise MMFPError(f"texts file {path}: entry {k} has {key}={val!r}; choose one of "
+            if not isinstance(val, str) or val not in data.attribute_values[key]:
+                raise MMFPError(f"texts file {path}: entry {k} has {key}={_short(val)}; choose one of "
                                 f"{', '.join(data.attribute_values[key])}")
             attrs[key] = val
         if not data.demos_matching(attrs):
             raise MMFPError(f"texts file {path}: entry {k} ({attrs}) matches no demonstration")
         out.append(EvalText(item["text"], attrs, "seen"))
     return out
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[EvalText] | None = None,

@@ -9,6 +9,8 @@ each distinct text is encoded once per call.
 
 from __future__ import annotations
 
+import os
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Sequence
@@ -58,8 +60,14 @@ class MethodConfig:
     def __post_init__(self) -> None:
         if self.steps <= 0 or self.steps_per_epoch <= 0:
             raise MMFPError(f"{type(self).__name__}: steps and steps_per_epoch must be positive")
+        for key in ("lr", "weight_decay"):
+            value = getattr(self, key)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise MMFPError(f"{type(self).__name__}.{key}: {value!r} is not a finite number; give a finite value")
         if not self.lr > 0:
-            raise MMFPError(f"{type(self).__name__}: lr must be > 0, got {self.lr}")
+            raise MMFPError(f"{type(self).__name__}.lr must be > 0, got {self.lr}")
+        if self.weight_decay < 0:
+            raise MMFPError(f"{type(self).__name__}.weight_decay must be >= 0, got {self.weight_decay}")
 
     @classmethod
     def from_dict(cls, raw: dict[str, Any]) -> "MethodConfig":
@@ -109,14 +117,20 @@ class LossModule(L.LightningModule):
 
     # ---- checkpoints -------------------------------------------------------------------------
     def checkpoint(self) -> dict[str, Any]:
-        return {
+        """What :meth:`save` writes: tensors and plain values only, with a SHA-256 ``checksum`` of the tensors'
+        bytes and the metadata (verified on load, see :mod:`mmfp.methods.checkpoint`)."""
+        from mmfp.methods.checkpoint import CHECKSUM_KEY, checkpoint_digest
+
+        blob = {
             "method": self.name,
             "config": asdict(self.config),
             "spec": asdict(self.spec),
-            "state_dict": self.state_dict(),
+            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
             "extra": self.extra_state(),
             "meta": dict(self.meta),
         }
+        blob[CHECKSUM_KEY] = checkpoint_digest(blob)
+        return blob
 
     def extra_state(self) -> dict[str, Any]:
         return {}
@@ -131,9 +145,12 @@ class LossModule(L.LightningModule):
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save(self.checkpoint(), tmp)
-        tmp.replace(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # same folder: the rename is atomic
+        try:
+            torch.save(self.checkpoint(), tmp)
+            tmp.replace(path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
 
 

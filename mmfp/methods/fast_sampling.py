@@ -121,6 +121,7 @@ class FastSampler:
         cached = encoder._memory.get(text)
         if cached is not None:
             return torch.from_numpy(cached)
+        encoder.warn_long([text])  # as TextEncoder.encode does: once per text, if the model truncates it
         if self._st is None:
             self._st = encoder.model if self.text_dtype == torch.float32 else reduced_precision_copy(encoder.model, self.text_dtype)
         st = self._st

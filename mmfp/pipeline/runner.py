@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -11,15 +13,15 @@ import torch
 
 from mmfp import tasks
 from mmfp.pipeline import tracking
-from mmfp.config import merged_section, params_hash
+from mmfp.config import merged_section, params_hash, params_root
 from mmfp.errors import MMFPError
 from mmfp.methods.base import MotionMethod, TaskSpec, space_kind
-from mmfp.methods.checkpoint import load_checkpoint
+from mmfp.methods.checkpoint import check_matches, expectation, load_checkpoint
 from mmfp.methods.registry import get_method
 from mmfp.methods.manifold import ManifoldConfig, MotionManifold
 from mmfp.tasks.base import TaskData
 from mmfp.text.encoder import TextEncoder
-from mmfp.pipeline.training import fit
+from mmfp.pipeline.training import Resume, fit, resume_info
 
 
 def params_key(method: str) -> str:
@@ -68,21 +70,22 @@ def text_batch(data: TaskData, encoder: TextEncoder) -> dict[str, torch.Tensor]:
 
 
 def fit_manifold(params: dict[str, Any], data: TaskData, seed: int, logger: Any = None,
-                 progress: bool = True) -> MotionManifold:
-    """Build (seeded) and train the motion manifold of a task; no tracking."""
+                 progress: bool = True, resume: Resume | None = None) -> MotionManifold:
+    """Build (seeded) and train the motion manifold of a task; no tracking (``resume``: see :func:`fit`)."""
     import lightning as L
 
     cfg = ManifoldConfig.from_dict(merged_section(params, "manifold", None, data.name))
     L.seed_everything(seed, workers=False, verbose=False)
     model = MotionManifold(cfg, TaskSpec.from_task(data, 0))
     model.params_hash = manifold_hash(params, data.name, seed)
-    return fit(model, {"x": data.trajectories}, seed=seed, logger=logger, progress=progress)
+    return fit(model, {"x": data.trajectories}, seed=seed, logger=logger, progress=progress, resume=resume)
 
 
 def fit_method(params: dict[str, Any], method: str, data: TaskData, encoder: TextEncoder, seed: int,
                manifold: MotionManifold | None = None, logger: Any = None, progress: bool = True,
-               callbacks: list | None = None) -> MotionMethod:
-    """Build (seeded) and train a method on a task; no tracking. Two-stage methods need ``manifold``."""
+               callbacks: list | None = None, resume: Resume | None = None) -> MotionMethod:
+    """Build (seeded) and train a method on a task; no tracking. Two-stage methods need ``manifold``
+    (``resume``: see :func:`fit`)."""
     import lightning as L
 
     cls = check_supported(method, data.name, params)
@@ -95,7 +98,8 @@ def fit_method(params: dict[str, Any], method: str, data: TaskData, encoder: Tex
         model = cls(cfg, spec, manifold)
     else:
         model = cls(cfg, spec)
-    fit(model, text_batch(data, encoder), seed=seed, logger=logger, progress=progress, callbacks=callbacks)
+    fit(model, text_batch(data, encoder), seed=seed, logger=logger, progress=progress, callbacks=callbacks,
+        resume=resume)
     return model.attach_text_encoder(encoder)
 
 
@@ -119,15 +123,19 @@ def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, pro
     """The motion manifold for (task, seed, params): reused from a finished MLflow run, else trained."""
     h = manifold_hash(params, data.name, seed)
     if out is not None and Path(out).exists():
-        m = load_checkpoint(out)
+        m = load_checkpoint(out)  # an unsafe, corrupt or truncated file is refused (one line), not trained over
         if isinstance(m, MotionManifold) and m.params_hash == h:
+            check_matches(m.checkpoint(), out, **expectation(data))
             return m, m.meta.get("run_id", "")
     for run in tracking.find_runs(params, data.name, {"stage": "manifold", "params_hash": h}):
         try:
             path = tracking.download_checkpoint(params, run.info.run_id)
         except MMFPError:
             continue
-        m = load_checkpoint(path)
+        label = f"model/model.pt of run {run.info.run_id}"
+        m = load_checkpoint(path, label, expect=expectation(data))
+        if not isinstance(m, MotionManifold):
+            raise MMFPError(f"{label} is a {m.name} model, not a motion manifold")
         if out is not None:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
             m.save(out)
@@ -137,14 +145,22 @@ def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, pro
 
 def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: bool = True,
                    out: Path | None = None) -> tuple[MotionManifold, str]:
+    """Train the motion manifold in its own MLflow run (resumable, see :func:`resume_for`); everything that can be
+    checked is checked before the run opens (config, ``out``'s folder, the artifact store)."""
     raw = merged_section(params, "manifold", None, data.name)
+    ManifoldConfig.from_dict(raw)  # a bad config is a one-line error, before any run exists
+    check_outputs(params, data.name, [out])
     h = manifold_hash(params, data.name, seed)
-    with tracking.run(params, data.name, "manifold", seed, "manifold", h) as active:
+    resume = resume_for(params, data.name, "manifold", seed, h)
+    extra = _resume_tags(resume, f"manifold on {data.name} seed {seed}")
+    with tracking.run(params, data.name, "manifold", seed, "manifold", h, extra_tags=extra) as active:
         import mlflow
 
         _log_params(mlflow, "manifold", raw)
         mlflow.log_param("seed", seed)
-        model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress)
+        resume = _with_run(resume, active.info.run_id)
+        model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress,
+                             resume=resume)
         model.meta = {"run_id": active.info.run_id, "task": data.name, "seed": seed, "method": "manifold"}
         with torch.no_grad():
             from mmfp.core.geometry import trajectory_distance_sq
@@ -161,11 +177,109 @@ def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: 
 
 
 def _log_checkpoint(mlflow, model, out: Path | None) -> None:
+    """Write ``out`` first (so that it survives a failing upload), then log ``model/model.pt`` to the run; an upload
+    failure is a one-line :class:`MMFPError` naming what was kept."""
     with tempfile.TemporaryDirectory() as tmp:
-        path = model.save(Path(tmp) / "model.pt")
-        mlflow.log_artifact(str(path), artifact_path="model")
         if out is not None:
             model.save(out)
+        path = model.save(Path(tmp) / "model.pt")
+        try:
+            mlflow.log_artifact(str(path), artifact_path="model")
+        except Exception as exc:
+            kept = f"the model is saved at {out}, but " if out is not None else ""
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise MMFPError(f"{kept}uploading it to the MLflow artifact store failed ({type(exc).__name__}: {first}); "
+                            f"check that the store's artifact folder is writable") from None
+
+
+# ---- reliability: checks before a run opens, resume files ---------------------------------------------------
+
+
+def _writable_folder(folder: Path) -> str | None:
+    """Why ``folder`` cannot take new files (``None``: it can); the folder is created when missing."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"cannot create folder {folder} ({exc.strerror or exc})"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".mmfp-write-check-", dir=folder)
+    except OSError as exc:
+        return f"folder {folder} is not writable ({exc.strerror or exc})"
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
+def check_outputs(params: dict[str, Any], task: str, outs: list[Path | None]) -> None:
+    """Before training: the folders of ``outs`` and the task's MLflow artifact folder (and a local sqlite store)
+    must be writable, else a one-line :class:`MMFPError` (so that no training is lost at its end)."""
+    for out in outs:
+        if out is not None:
+            why = _writable_folder(Path(out).resolve().parent)
+            if why:
+                raise MMFPError(f"cannot write {out}: {why}")
+    uri = tracking.tracking_uri(params)
+    if uri.startswith("sqlite:///"):
+        db = Path(uri[len("sqlite:///"):])
+        if (db.exists() and not os.access(db, os.W_OK)) or (not db.exists() and _writable_folder(db.parent)):
+            raise MMFPError(f"the MLflow store {db} is not writable; fix its permissions or point "
+                            f"mlflow.tracking_uri / $MLFLOW_TRACKING_URI elsewhere")
+    folder = _artifact_folder(params, task)
+    if folder is not None:
+        why = _writable_folder(folder)
+        if why:
+            raise MMFPError(f"the MLflow artifact store cannot take this run's model: {why}; fix its permissions "
+                            f"or set mlflow.artifact_root")
+
+
+def _artifact_folder(params: dict[str, Any], task: str) -> Path | None:
+    """The local folder of the task experiment's artifacts (``None``: not a local file store)."""
+    from urllib.parse import unquote, urlparse
+
+    location = (tracking.artifact_root(params) / task).as_uri()
+    try:
+        exp = tracking.setup(params).get_experiment_by_name(tracking.experiment_name(params, task))
+        if exp is not None:
+            location = exp.artifact_location
+    except Exception:
+        pass
+    parsed = urlparse(location)
+    if parsed.scheme in ("", "file"):
+        return Path(unquote(parsed.path))
+    return None
+
+
+def resume_for(params: dict[str, Any], task: str, method: str, seed: int, stage_hash: str) -> Resume:
+    """The resume file of a training stage, keyed by its identity: ``<training.resume_dir>/<task>/
+    <method>-seed<seed>-<hash>.ckpt``, written every ``training.checkpoint_every`` steps (0: off)."""
+    cfg = params.get("training", {}) or {}
+    every = int(cfg.get("checkpoint_every", 0) or 0)
+    if every < 0:
+        raise MMFPError(f"training.checkpoint_every must be >= 0 (0: off), got {every}")
+    root = Path(cfg.get("resume_dir", "artifacts/resume"))
+    if not root.is_absolute():
+        root = params_root(params) / root
+    return Resume(root / task / f"{method}-seed{seed}-{stage_hash[:16]}.ckpt", every)
+
+
+def _resume_tags(resume: Resume, what: str) -> dict[str, str]:
+    """Tags of a run that continues a resume file (and a line on stderr saying so); ``{}`` for a fresh start."""
+    if not resume.enabled:
+        return {}
+    info = resume_info(resume.path)
+    if info is None:
+        return {}
+    step, meta = info
+    print(f"mmfp: resuming {what} from step {step} ({resume.path})", file=sys.stderr)
+    tags = {"resumed_from_step": str(step)}
+    if meta.get("run_id"):
+        tags["resumed_from_run"] = str(meta["run_id"])
+    return tags
+
+
+def _with_run(resume: Resume, run_id: str) -> Resume:
+    return Resume(resume.path, resume.every, {"run_id": run_id})
 
 
 def train_method(params: dict[str, Any], task: str, method: str, seed: int, progress: bool = True,
@@ -176,8 +290,20 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
     the task, seed and params), else reuse a matching finished MLflow run, else train one (and save
     it at ``manifold_path`` when given)."""
     cls = check_supported(method, task, params)
+    method_config(params, method, task)  # a bad config is a one-line error, before any run exists
+    if cls.needs_manifold:
+        ManifoldConfig.from_dict(merged_section(params, "manifold", None, task))
+    check_outputs(params, task, [out, manifold_path if manifold_path is not None and not Path(manifold_path).exists()
+                                 else None])
     data = tasks.load(task, params)
     encoder = TextEncoder.from_params(params)
+    try:
+        encoder.dim  # loads the text model (cached): a missing model fails here, not inside a run
+    except MMFPError:
+        raise
+    except Exception as exc:
+        raise MMFPError(f"text encoder {params.get('text', {}).get('model', '')!r} is not available "
+                        f"({type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}); set text.model") from None
     stage_hash = params_hash({"task": data.task.config(), "method": method,
                               "config": merged_section(params, "methods", params_key(method), task),
                               "text": params.get("text", {}), "seed": seed})
@@ -190,6 +316,8 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
             manifold, manifold_run = get_or_train_manifold(params, data, seed, progress=progress, out=manifold_path)
         extra["manifold_run_id"] = manifold_run
         stage_hash = params_hash([stage_hash, manifold_hash(params, task, seed)])
+    resume = resume_for(params, task, method, seed, stage_hash)
+    extra.update(_resume_tags(resume, f"{method} on {task} seed {seed}"))
     with tracking.run(params, task, method, seed, "model", stage_hash, extra_tags=extra,
                       detail="latent flow" if cls.needs_manifold else None) as active:
         import mlflow
@@ -197,7 +325,8 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
         _log_params(mlflow, "method", merged_section(params, "methods", params_key(method), task))
         mlflow.log_params({"seed": seed, "text.model": params.get("text", {}).get("model", "")})
         model = fit_method(params, method, data, encoder, seed, manifold,
-                           logger=_mlflow_logger(params, active.info.run_id), progress=progress)
+                           logger=_mlflow_logger(params, active.info.run_id), progress=progress,
+                           resume=_with_run(resume, active.info.run_id))
         model.meta = {"run_id": active.info.run_id, "task": task, "seed": seed, "method": method}
         _log_checkpoint(mlflow, model, out)
         from mmfp.reporting.figures import training_figures
@@ -223,9 +352,10 @@ def resolve_run(params: dict[str, Any], task: str, method: str, run_id: str | No
 
 def load_manifold_file(params: dict[str, Any], data: TaskData, seed: int, path: Path) -> tuple[MotionManifold, str]:
     """A manifold checkpoint that must match this task, seed and params (DVC passes it as a dep)."""
-    m = load_checkpoint(path)
+    m = load_checkpoint(path, expect=expectation(data))
     if not isinstance(m, MotionManifold):
-        raise MMFPError(f"{path} is not a motion manifold checkpoint")
+        raise MMFPError(f"{path} is a {m.name} checkpoint, not a motion manifold; pass --manifold FILE of "
+                        f"`mmfp train-manifold --task {data.name} --seed {seed} --out FILE`")
     h = manifold_hash(params, data.name, seed)
     if m.params_hash != h:
         raise MMFPError(f"{path} was trained for other params/seed than {data.name} seed {seed}; retrain it with "
@@ -234,15 +364,18 @@ def load_manifold_file(params: dict[str, Any], data: TaskData, seed: int, path: 
 
 
 def load_model(params: dict[str, Any], task: str, method: str, run_id: str | None = None,
-               checkpoint: Path | None = None) -> tuple[MotionMethod, str]:
-    """A trained method with its text encoder attached, from a checkpoint file or an MLflow run."""
+               checkpoint: Path | None = None, data: TaskData | None = None) -> tuple[MotionMethod, str]:
+    """A trained method with its text encoder attached, from a checkpoint file or an MLflow run. The checkpoint
+    is read weights-only, its checksum verified, and it must be a ``method`` model of ``task``'s space, horizon
+    and shape (``data``: the task's data, loaded when not given)."""
     check_supported(method, task, params)
     if checkpoint is not None:
-        model, rid = load_checkpoint(checkpoint), ""
+        path, rid = Path(checkpoint), ""
+        label = str(path)
     else:
         rid = resolve_run(params, task, method, run_id)
-        model = load_checkpoint(tracking.download_checkpoint(params, rid))
-    if model.name != method:
-        raise MMFPError(f"checkpoint holds {model.name}, not {method}")
+        path, label = tracking.download_checkpoint(params, rid), f"model/model.pt of run {rid}"
+    data = data if data is not None else tasks.load(task, params)
+    model = load_checkpoint(path, label, expect=expectation(data, method))
     model.attach_text_encoder(TextEncoder.from_params(params))
     return model, rid

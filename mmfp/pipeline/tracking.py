@@ -2,6 +2,12 @@
 ``task, method, seed, stage, git_commit, params_hash, dvc_stage``.
 
 Runs also carry MLflow's own tags, so that ``mlflow ui`` fills its source and version columns:
+Every run also records the process that opened it (tags ``pid``, ``host`` and, where ``/proc`` tells it,
+``pid_start``): a run that is still RUNNING although that process is gone (killed with SIGKILL, a machine that lost
+power) is marked KILLED, with tag ``mmfp.end_reason``, by the next command that opens the store on the same host
+(:func:`reap_orphaned_runs`, called by :func:`run` and the ``find_runs*`` helpers). A run ended by a signal is KILLED,
+one ended by an error FAILED (tag ``mmfp.end_reason`` says which signal or error).
+
 ``mlflow.runName`` (a name saying what the run is, e.g. ``mmfp · pouring · seed 0 · latent flow``),
 ``mlflow.source.name`` (the entry point, e.g. ``mmfp train``), ``mlflow.source.type`` (``LOCAL``),
 ``mlflow.source.git.commit``, ``mlflow.user`` and, for nested runs, ``mlflow.parentRunId``. Experiments
@@ -18,6 +24,8 @@ store), else against the params folder.
 from __future__ import annotations
 
 import os
+import signal
+import socket
 import subprocess
 import sys
 from contextlib import contextmanager
@@ -26,6 +34,102 @@ from typing import Any, Iterator, Mapping, Sequence
 
 from mmfp.config import params_root
 from mmfp.errors import MMFPError
+
+END_REASON_TAG = "mmfp.end_reason"
+DETACHED_TAG = "mmfp.detached"  # runs made by create_run: not tied to the process that made them
+
+
+class Terminated(BaseException):
+    """Raised (by the ``mmfp`` command's signal handler, or by training when Lightning saw a SIGTERM) when the
+    process is asked to stop by ``signum`` (SIGTERM, SIGINT). A ``BaseException`` so that ``except Exception``
+    blocks (Optuna's ``catch``, cleanup code) let it through, and not a ``KeyboardInterrupt``, which Lightning
+    turns into ``sys.exit(1)``."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        super().__init__(self.signal_name)
+
+    @property
+    def signal_name(self) -> str:
+        try:
+            return signal.Signals(self.signum).name
+        except ValueError:
+            return f"signal {self.signum}"
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def _process_start(pid: int) -> str | None:
+    """The start time of process ``pid`` in clock ticks since boot (``/proc/<pid>/stat`` field 22), or ``None``."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    try:
+        return stat.rsplit(")", 1)[1].split()[19]
+    except IndexError:
+        return None
+
+
+def process_tags() -> dict[str, str]:
+    """``pid``, ``host`` and ``pid_start`` of this process (what orphan detection compares)."""
+    tags = {"pid": str(os.getpid()), "host": socket.gethostname()}
+    start = _process_start(os.getpid())
+    if start is not None:
+        tags["pid_start"] = start
+    return tags
+
+
+def process_alive(pid: int, start: str | None = None) -> bool:
+    """Whether process ``pid`` on this host still runs (and, given ``start``, is the same process, not a reuse)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    except OSError:
+        return False
+    if start is not None:
+        now = _process_start(pid)
+        if now is not None and now != start:
+            return False
+    return True
+
+
+def reap_orphaned_runs(params: dict[str, Any], experiment: str) -> list[str]:
+    """Mark KILLED the RUNNING runs of ``experiment`` opened on this host by a process that no longer exists
+    (tag ``mmfp.end_reason``); their ids. Runs without a ``pid`` tag, made by :func:`create_run` (a study's parent
+    run) or on another host are left alone."""
+    mlflow = setup(params)
+    host = socket.gethostname()
+    try:
+        runs = mlflow.search_runs([experiment], filter_string=f"attributes.status = 'RUNNING' and tags.host = '{host}'",
+                                  output_format="list")
+    except Exception:  # never let bookkeeping of other runs break this command
+        return []
+    reaped = []
+    for r in runs:
+        tags = r.data.tags
+        if tags.get(DETACHED_TAG) == "1" or not tags.get("pid", "").isdigit():
+            continue
+        pid = int(tags["pid"])
+        if process_alive(pid, tags.get("pid_start")):
+            continue
+        try:
+            client = mlflow.MlflowClient()
+            client.set_tag(r.info.run_id, END_REASON_TAG,
+                           f"orphaned: process {pid} on {host} ended without closing the run "
+                           f"(found by process {os.getpid()})")
+            client.set_terminated(r.info.run_id, status="KILLED")
+            reaped.append(r.info.run_id)
+        except Exception:
+            continue
+    return reaped
 
 
 def tracking_uri(params: dict[str, Any]) -> str:
@@ -199,6 +303,7 @@ def run_tags(params: dict[str, Any], task: str, method: str, seed: int | str, st
         "dvc_stage": os.environ.get("DVC_STAGE", ""),
         **{k: str(v) for k, v in (extra_tags or {}).items()},
     })
+    tags.update(process_tags())
     if parent_run_id:
         tags["mlflow.parentRunId"] = parent_run_id
     return tags
@@ -208,20 +313,50 @@ def run_tags(params: dict[str, Any], task: str, method: str, seed: int | str, st
 def run(params: dict[str, Any], task: str, method: str, seed: int, stage: str, params_hash: str,
         extra_tags: dict[str, str] | None = None, parent_run_id: str | None = None,
         detail: str | None = None) -> Iterator[Any]:
-    """Open a tagged MLflow run named by :func:`run_name` (``detail`` appended, e.g. ``latent flow``);
-    on an exception the run is marked FAILED."""
+    """Open a tagged MLflow run named by :func:`run_name` (``detail`` appended, e.g. ``latent flow``). A signal
+    (:class:`Terminated`, ``KeyboardInterrupt``) ends it KILLED, any other exception FAILED, with the reason in tag
+    ``mmfp.end_reason``; orphaned runs of this host are reaped first (:func:`reap_orphaned_runs`)."""
     mlflow = setup(params)
     exp = experiment_id(params, task)
+    reap_orphaned_runs(params, exp)
     name = run_name(task, method, seed, stage, extra_tags, detail)
     tags = run_tags(params, task, method, seed, stage, params_hash, name, extra_tags, parent_run_id)
     active = mlflow.start_run(experiment_id=exp, run_name=name, tags=tags)
     try:
         yield active
-    except BaseException:
-        mlflow.end_run(status="FAILED")
+    except BaseException as exc:
+        _end_active_run(mlflow, active.info.run_id, exc)
         raise
     else:
         mlflow.end_run(status="FINISHED")
+
+
+def end_reason(exc: BaseException) -> tuple[str, str]:
+    """(MLflow status, one-line reason) for a run ended by ``exc``."""
+    if isinstance(exc, Terminated):
+        return "KILLED", f"terminated by {exc.signal_name}"
+    if isinstance(exc, KeyboardInterrupt):
+        return "KILLED", "terminated by SIGINT"
+    if isinstance(exc, SystemExit):
+        return ("FINISHED", "exit 0") if exc.code in (0, None) else ("FAILED", f"exit {exc.code}")
+    line = (str(exc).strip().splitlines() or [""])[0][:480]
+    return "FAILED", f"{type(exc).__name__}: {line}" if line else type(exc).__name__
+
+
+def _end_active_run(mlflow, run_id: str, exc: BaseException) -> None:
+    """End the active run with :func:`end_reason`'s status; a failure to record it must not hide ``exc``."""
+    status, reason = end_reason(exc)
+    try:
+        mlflow.set_tag(END_REASON_TAG, reason)
+    except Exception:
+        pass
+    try:
+        mlflow.end_run(status=status)
+    except Exception:
+        try:
+            mlflow.MlflowClient().set_terminated(run_id, status=status)
+        except Exception:
+            pass
 
 
 def create_run(params: dict[str, Any], task: str, method: str, seed: int | str, stage: str, params_hash: str = "",
@@ -232,6 +367,7 @@ def create_run(params: dict[str, Any], task: str, method: str, seed: int | str, 
     exp = experiment_id(params, task)
     name = run_name(task, method, seed, stage, extra_tags)
     tags = run_tags(params, task, method, seed, stage, params_hash, name, extra_tags, parent_run_id)
+    tags[DETACHED_TAG] = "1"
     return mlflow.MlflowClient().create_run(exp, run_name=name, tags=tags).info.run_id
 
 
@@ -239,6 +375,7 @@ def find_runs(params: dict[str, Any], task: str, filters: dict[str, str]) -> lis
     """Finished runs of a task whose tags equal ``filters``, newest first."""
     mlflow = setup(params)
     exp = experiment_id(params, task)
+    reap_orphaned_runs(params, exp)
     query = " and ".join([f"tags.{k} = '{v}'" for k, v in filters.items()] + ["attributes.status = 'FINISHED'"])
     return mlflow.search_runs([exp], filter_string=query, order_by=["attributes.start_time DESC"], output_format="list")
 
@@ -264,5 +401,6 @@ def find_runs_any_status(params: dict[str, Any], task: str, filters: dict[str, s
     """Runs of a task whose tags equal ``filters`` (any status), newest first."""
     mlflow = setup(params)
     exp = experiment_id(params, task)
+    reap_orphaned_runs(params, exp)
     query = " and ".join(f"tags.{k} = '{v}'" for k, v in filters.items())
     return mlflow.search_runs([exp], filter_string=query, order_by=["attributes.start_time DESC"], output_format="list")

@@ -9,6 +9,8 @@ from __future__ import annotations
 import io
 import json
 import pickle
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -34,23 +36,74 @@ def load_pouring_arrays(data_dir: Path, T: int, rotation_tolerance: float) -> tu
                 f"pouring data not found: {p}; set tasks.pouring.data_dir in params.yaml to the folder "
                 "holding pouring.npz and texts.json (or build them with `mmfp data import-pouring`)"
             )
-    with np.load(npz_path, allow_pickle=False) as z:
-        traj = np.asarray(z["traj"], dtype=np.float64)
-        offset = np.asarray(z["offset"], dtype=np.float64) if "offset" in z else np.zeros((traj.shape[0], 3))
-        label = np.asarray(z["label"])
-    with open(texts_path) as fh:
-        entries = json.load(fh)
+    fix = "rebuild it with `mmfp data import-pouring` or point tasks.pouring.data_dir (or $MMFP_POURING_DIR) at a good copy"
+    arrays = _read_npz(npz_path, ("traj", "label"), ("offset",), fix)
+    traj, label = arrays["traj"], arrays["label"]
+    if traj.ndim < 1:
+        raise DataValidationError(f"pouring: {npz_path}: traj has shape {traj.shape}, expected (N, {T}, 4, 4); {fix}")
+    offset = arrays["offset"] if "offset" in arrays else np.zeros((traj.shape[0], 3))
     validate_pouring(traj, label, T, rotation_tolerance)
+    if offset.shape != (traj.shape[0], 3) or not np.isfinite(offset).all():
+        raise DataValidationError(f"pouring: {npz_path}: offset has shape {offset.shape} or non-finite values, expected "
+                                  f"({traj.shape[0]}, 3) finite; {fix}")
+    label = label.astype(np.int64)
+    entries = _read_texts_json(texts_path, fix)
     if len(entries) != traj.shape[0]:
-        raise DataValidationError(f"pouring: texts.json has {len(entries)} entries, pouring.npz {traj.shape[0]} demos")
+        raise DataValidationError(f"pouring: texts.json has {len(entries)} entries, pouring.npz {traj.shape[0]} demos; {fix}")
     shift = np.tile(np.eye(4), (traj.shape[0], 1, 1))
     shift[:, :3, 3] = offset
     traj = traj @ shift[:, None]
     attributes = [{"style": STYLES[int(l[0])], "direction": DIRECTIONS[int(l[2]) - 1]} for l in label]
     for i, (e, l) in enumerate(zip(entries, label)):
-        if list(e.get("label", [])) != [int(v) for v in l]:
-            raise DataValidationError(f"pouring: demo {i}: texts.json label {e.get('label')} != npz label {list(l)}")
+        if list(e["label"]) != [int(v) for v in l]:
+            raise DataValidationError(f"pouring: demo {i}: texts.json label {e['label']} != npz label {list(l)}")
     return traj, attributes, [list(e["texts"]) for e in entries]
+
+
+def _read_npz(path: Path, required: tuple[str, ...], optional: tuple[str, ...], fix: str) -> dict[str, np.ndarray]:
+    """The named numeric arrays of an ``.npz`` (no pickles), as float64; one-line errors naming the file."""
+    out: dict[str, np.ndarray] = {}
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not hasattr(z, "files"):
+                raise DataValidationError(f"pouring: {path} is a bare .npy array, not an .npz archive; {fix}")
+            for key in required:
+                if key not in z.files:
+                    raise DataValidationError(f"pouring: {path} has no {key!r} array (it has: "
+                                              f"{', '.join(z.files) or 'none'}); {fix}")
+            for key in required + optional:
+                if key in z.files:
+                    out[key] = z[key]
+    except DataValidationError:
+        raise
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:
+        # empty, truncated, not a zip, object arrays (refused without pickles), a foreign format
+        detail = str(exc).splitlines()[0][:120] if str(exc) else ""
+        raise DataValidationError(f"pouring: {path} is not a readable .npz of numeric arrays "
+                                  f"({type(exc).__name__}: {detail}); {fix}") from None
+    for key, a in out.items():
+        if a.dtype.kind not in "fiub":
+            raise DataValidationError(f"pouring: {path}: {key!r} has dtype {a.dtype}; expected numbers; {fix}")
+        out[key] = a.astype(np.float64)
+    return out
+
+
+def _read_texts_json(path: Path, fix: str) -> list[dict[str, Any]]:
+    """``texts.json``: a list of {"label": [3 ints], "texts": [strings]}; one-line errors naming the file."""
+    try:
+        entries = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, OSError) as exc:
+        raise DataValidationError(f"pouring: {path} is not a readable UTF-8 JSON file ({type(exc).__name__}); {fix}") from None
+    if not isinstance(entries, list):
+        raise DataValidationError(f"pouring: {path}: expected a JSON list with one entry per demo; {fix}")
+    for i, e in enumerate(entries):
+        ok = (isinstance(e, dict) and isinstance(e.get("label"), list) and len(e["label"]) == 3
+              and all(isinstance(v, int) and not isinstance(v, bool) for v in e["label"])
+              and isinstance(e.get("texts"), list) and all(isinstance(t, str) for t in e["texts"]))
+        if not ok:
+            raise DataValidationError(f"pouring: {path}: entry {i} must be {{\"label\": [3 integers], "
+                                      f"\"texts\": [strings]}}; {fix}")
+    return entries
 
 
 def validate_pouring(traj: np.ndarray, label: np.ndarray, T: int, tol: float) -> None:
@@ -59,6 +112,13 @@ def validate_pouring(traj: np.ndarray, label: np.ndarray, T: int, tol: float) ->
         raise DataValidationError(f"pouring: traj has shape {traj.shape}, expected (N, {T}, 4, 4)")
     if label.shape != (traj.shape[0], 3):
         raise DataValidationError(f"pouring: label has shape {label.shape}, expected ({traj.shape[0]}, 3)")
+    if label.dtype.kind not in "fiu" or not np.isfinite(label).all() or not (label == np.round(label)).all():
+        i = int(np.nonzero(~(np.isfinite(label) & (label == np.round(label))).all(axis=1))[0][0]) \
+            if label.dtype.kind in "fiu" else 0
+        raise DataValidationError(f"pouring: demo {i}: label {label[i].tolist()} must be integers (style 0/1, "
+                                  f"direction 1..5)")
+    if traj.dtype.kind not in "fiu":
+        raise DataValidationError(f"pouring: traj has dtype {traj.dtype}; expected floats")
     for i, x in enumerate(traj):
         if not np.isfinite(x).all():
             t = int(np.nonzero(~np.isfinite(x).reshape(T, -1).all(axis=1))[0][0])
@@ -79,7 +139,7 @@ def validate_pouring(traj: np.ndarray, label: np.ndarray, T: int, tol: float) ->
             raise DataValidationError(f"pouring: demo {i}: last row of a pose is not [0 0 0 1]")
         s, d = int(label[i, 0]), int(label[i, 2])
         if s not in (0, 1) or not 1 <= d <= 5:
-            raise DataValidationError(f"pouring: demo {i}: label {list(label[i])} out of range (style 0/1, direction 1..5)")
+            raise DataValidationError(f"pouring: demo {i}: label {label[i].tolist()} out of range (style 0/1, direction 1..5)")
 
 
 class NumpyOnlyUnpickler(pickle.Unpickler):

@@ -262,3 +262,41 @@ def test_params_wraps_plain_trees():
     p = Params({"a": {"b": 1}}, root="/x")
     q = p.overlay(["a.b=2"], "test")
     assert p["a"]["b"] == 1 and q["a"]["b"] == 2 and q.root == Path("/x")
+
+
+# ---- bad values: sections stay sections, values keep their kind, numbers are finite ---------------------------
+
+
+def test_override_kinds_and_finite_numbers():
+    import pytest
+
+    from mmfp.config import apply_overrides
+    from mmfp.config.sections import check_tree
+    from mmfp.errors import MMFPError
+
+    tree = {"manifold": {"default": {"latent_dim": 3, "hidden": [8], "lr": 1e-3, "flag": True, "name": "x"},
+                         "toy2d": {}}}
+    for item, needle in [("manifold.default=3", "is a section"), ("manifold.default.latent_dim=abc", "holds a number"),
+                         ("manifold.toy2d.hidden=8", "holds a list"), ("manifold.default.flag=1", "holds a boolean"),
+                         ("manifold.default.lr=.inf", "not a finite number"), ("manifold.toy2d.hidden=[.nan]", "finite"),
+                         ("manifold.default.name=[1]", "holds a string"), ("manifold.default.lr=&a [*a]", "refers to itself"),
+                         ("manifold.default.lr=!!float abc", "not valid YAML")]:
+        with pytest.raises(MMFPError, match=needle):
+            apply_overrides(tree, [item], "--set")
+    apply_overrides(tree, ["manifold.toy2d.latent_dim=4", "manifold.default.lr=1e-4", "manifold.default.name=null",
+                           "manifold.default={latent_dim: 5}"], "--set")
+    assert tree["manifold"]["toy2d"]["latent_dim"] == 4 and tree["manifold"]["default"]["latent_dim"] == 5
+    assert tree["manifold"]["default"]["hidden"] == [8]  # a mapping value sets the keys it names
+    with pytest.raises(MMFPError, match="'methods' must be a mapping"):
+        check_tree({"methods": [1, 2]}, "params.yaml")
+    with pytest.raises(MMFPError, match="'tasks.toy2d' must be a mapping"):
+        check_tree({"tasks": {"toy2d": 3}}, "params.yaml")
+    with pytest.raises(MMFPError, match=r"'ik.base\[1\]' is nan"):
+        check_tree({"ik": {"base": [0.0, float("nan")]}}, "params.yaml")
+    check_tree({"tasks": {"toy2d": None}, "methods": {"mmfp": {"default": {}, "toy2d": None}}}, "params.yaml")
+
+
+def test_repository_params_pass_the_checks(params):
+    from mmfp.config.sections import check_tree
+
+    check_tree(params, "params.yaml")

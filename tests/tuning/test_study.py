@@ -101,7 +101,7 @@ def test_study_runs_logs_and_resumes(tiny_params, tmp_path):
 
     trials = tracking.find_runs(params, "toy2d", {"stage": "study-trial", "study": "test-toy2d"})
     parents = tracking.find_runs_any_status(params, "toy2d", {"stage": "study", "study": "test-toy2d"})
-    assert len(trials) == 2 and len(parents) == 1
+    assert len(trials) == 2 and len(parents) == 1 and parents[0].info.status == "FINISHED"
     assert all(r.data.tags["mlflow.parentRunId"] == parents[0].info.run_id for r in trials)
     assert all("objective" in r.data.metrics for r in trials)
     from mmfp.tuning.plots import write_study_tables
@@ -119,7 +119,7 @@ def test_failing_trial_is_recorded_and_study_goes_on(tiny_params, tmp_path):
     defn = register_study(StudyDefinition(name="test-fail", task="toy2d", method="mmfp", suggest=_failing,
                                           n_trials=2, n_samples=4))
     study = optimize(defn, params, f"sqlite:///{tmp_path / 'o.db'}", n_trials=2, timeout=None)
-    assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE"]
+    assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE", "COMPLETE"]  # a FAIL does not count
 
 
 def test_copy_study_to_journal_keeps_trials_and_refuses_to_overwrite(tiny_params, tmp_path, capsys):
