@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from mmfp.cli import main
+from helpers import assert_one_line_error, run_cli
 
 TEXT = "Go to the origin."
 
@@ -32,19 +32,6 @@ def write_payload(path: Path, marker: Path) -> Path:
     return path
 
 
-def _run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
-def assert_one_line_error(rc, err, *needles):
-    assert rc == 2, err
-    lines = [ln for ln in err.strip().splitlines() if ln.startswith("mmfp: error:")]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +64,12 @@ def sample_argv(world, *extra):
 
 
 def test_payload_is_live(tmp_path):
-    """The payload really runs code when loaded unsafely (so the refusals below mean something)."""
+    """The payload really runs code when unpickled (what a full, non-weights-only load does), so the refusals
+    below mean something."""
+    import pickle
+
     marker = tmp_path / "LIVE"
-    torch.load(write_payload(tmp_path / "p.pt", marker), weights_only=False)
+    pickle.loads(pickle.dumps(Payload(f"touch {marker}")))
     assert marker.exists()
 
 
@@ -101,7 +91,7 @@ def test_payload_refused_by_sample_checkpoint(world, capsys, tmp_path):
     marker = tmp_path / "MARKER"
     bad = write_payload(tmp_path / "bad.pt", marker)
     out = tmp_path / "s.npz"
-    rc, _, err = _run(capsys, *sample_argv(world, "--checkpoint", bad, "--out", out))
+    rc, _, err = run_cli(capsys, *sample_argv(world, "--checkpoint", bad, "--out", out))
     assert_one_line_error(rc, err, str(bad), "pickled code", "posix.system")
     assert not marker.exists() and not out.exists()
     assert list(tmp_path.iterdir()) == [bad]
@@ -125,9 +115,9 @@ def _newest_run_paths(world, capsys, tmp_path, marker: Path, rid: str) -> None:
     from mmfp.pipeline.runner import get_or_train_manifold
 
     out = tmp_path / "s.npz"
-    rc, _, err = _run(capsys, *sample_argv(world, "--out", out))  # no --run: the newest finished run
+    rc, _, err = run_cli(capsys, *sample_argv(world, "--out", out))  # no --run: the newest finished run
     assert_one_line_error(rc, err, f"model/model.pt of run {rid}", "pickled code")
-    rc, _, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
+    rc, _, err = run_cli(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
                       "--no-progress", "--no-mlflow", "--out", tmp_path / "e.json")
     assert_one_line_error(rc, err, "pickled code")
     with pytest.raises(MMFPError, match="pickled code"):  # a manifold run found by its params hash
@@ -178,7 +168,7 @@ def test_payload_refused_as_manifold_file(world, capsys, tmp_path):
     marker = tmp_path / "MARKER"
     bad = write_payload(tmp_path / "manifold.pt", marker)
     assert "pickled code" in manifold_file_error(world, bad)
-    rc, _, err = _run(capsys, "train-manifold", "--task", "toy2d", "--params", world["params_file"], "--no-progress",
+    rc, _, err = run_cli(capsys, "train-manifold", "--task", "toy2d", "--params", world["params_file"], "--no-progress",
                       "--out", bad)
     assert_one_line_error(rc, err, str(bad), "pickled code")
     assert not marker.exists()
@@ -190,11 +180,11 @@ def test_payload_refused_by_train_manifold_flag(world, capsys, tmp_path):
     bad = write_payload(tmp_path / "manifold.pt", marker)
     with pytest.MonkeyPatch.context() as mp:
         mp.delenv("MLFLOW_TRACKING_URI", raising=False)
-        rc, _, err = _run(capsys, "train", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
+        rc, _, err = run_cli(capsys, "train", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
                           "--no-progress", "--manifold", bad, "--out", tmp_path / "m.pt")
         assert_one_line_error(rc, err, str(bad), "pickled code")
         flip_bits(Path(world["manifold"]), tmp_path / "flipped.pt")
-        rc, _, err = _run(capsys, "train", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
+        rc, _, err = run_cli(capsys, "train", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
                           "--no-progress", "--manifold", tmp_path / "flipped.pt")
         assert_one_line_error(rc, err, "checksum mismatch")
     assert not marker.exists() and not (tmp_path / "m.pt").exists()
@@ -225,7 +215,7 @@ def test_empty_or_truncated_checkpoint(world, capsys, tmp_path, kind):
     good = Path(world["model"]).read_bytes()
     path.write_bytes({"empty": b"", "truncated": good[: len(good) // 2], "text": b"not a checkpoint"}[kind])
     out = tmp_path / "s.npz"
-    line = assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", path, "--out", out))[::2], str(path))
+    line = assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", path, "--out", out))[::2], str(path))
     assert {"empty": "is empty", "truncated": "truncated", "text": "not"}[kind] in line
     assert not out.exists()
 
@@ -249,14 +239,14 @@ def test_bit_flips_are_a_checksum_mismatch(world, capsys, tmp_path):
     bad = tmp_path / "flipped.pt"
     flip_bits(Path(world["model"]), bad)
     out = tmp_path / "s.npz"
-    line = assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", bad, "--out", out))[::2])
+    line = assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", bad, "--out", out))[::2])
     assert line == f"mmfp: error: checkpoint {bad} is corrupt: checksum mismatch; retrain or restore it"
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["flipped.pt"]
     # the metadata is covered too
     blob = torch.load(world["model"], weights_only=True)
     blob["meta"]["seed"] = 7
     torch.save(blob, bad)
-    assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", bad))[::2], "checksum mismatch")
+    assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", bad))[::2], "checksum mismatch")
     flip_bits(Path(world["manifold"]), tmp_path / "manifold.pt")
     assert "checksum mismatch" in manifold_file_error(world, tmp_path / "manifold.pt")
 
@@ -269,12 +259,12 @@ def test_checkpoint_without_checksum_loads_with_a_warning(world, capsys, tmp_pat
     del blob["checksum"]
     torch.save(blob, old)
     out = tmp_path / "s.npz"
-    rc, _, err = _run(capsys, *sample_argv(world, "--checkpoint", old, "--out", out))
+    rc, _, err = run_cli(capsys, *sample_argv(world, "--checkpoint", old, "--out", out))
     assert rc == 0, err
     assert f"warning: checkpoint {old} has no checksum" in err and np.load(out)["trajectories"].shape == (5, 201, 2)
     add_checksum(old)
     assert read_blob(old)["checksum"].startswith("sha256:")
-    rc, _, err = _run(capsys, *sample_argv(world, "--checkpoint", old))
+    rc, _, err = run_cli(capsys, *sample_argv(world, "--checkpoint", old))
     assert rc == 0 and "warning" not in err, err
 
 
@@ -300,28 +290,28 @@ def _resave(src: Path, dst: Path, edit) -> Path:
 
 def test_checkpoint_of_another_task_is_refused(world, capsys, tmp_path):
     model = world["model"]
-    rc, _, err = _run(capsys, "sample", "--task", "waving", "--method", "mmfp", "--params", world["params_file"],
+    rc, _, err = run_cli(capsys, "sample", "--task", "waving", "--method", "mmfp", "--params", world["params_file"],
                       "--text", TEXT, "--checkpoint", model, "--out", tmp_path / "s.npz")
     line = assert_one_line_error(rc, err)
     assert line == (f"mmfp: error: checkpoint {model} is a toy2d mmfp model (R2, T=201); --task waving needs R7, "
                     "T=720: pass a checkpoint trained on waving (mmfp train --task waving ...)")
-    rc, _, err = _run(capsys, "sample", "--task", "toy2d", "--method", "ddpm", "--params", world["params_file"],
+    rc, _, err = run_cli(capsys, "sample", "--task", "toy2d", "--method", "ddpm", "--params", world["params_file"],
                       "--text", TEXT, "--checkpoint", model)
     assert_one_line_error(rc, err, "is a mmfp model, not ddpm", "--method mmfp")
-    rc, _, err = _run(capsys, "evaluate", "--task", "pouring", "--method", "mmfp", "--params", world["params_file"],
+    rc, _, err = run_cli(capsys, "evaluate", "--task", "pouring", "--method", "mmfp", "--params", world["params_file"],
                       "--checkpoint", model, "--no-mlflow", "--no-progress")
     assert_one_line_error(rc, err, "toy2d mmfp model (R2, T=201)", "--task pouring needs SE3, T=480")
     # same space and horizon, other configuration shape
     shape = _resave(model, tmp_path / "shape.pt", lambda b: b["spec"].update(q_shape=(3,)))
-    rc, _, err = _run(capsys, *sample_argv(world, "--checkpoint", shape))
+    rc, _, err = run_cli(capsys, *sample_argv(world, "--checkpoint", shape))
     assert_one_line_error(rc, err, "(R2, T=201, q_shape=(3,))", "needs R2, T=201, q_shape=(2,)")
     # a renamed task's model, and metadata that says another task or method
     other = _resave(model, tmp_path / "other.pt", lambda b: b["spec"].update(name="mytoy"))
-    assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", other))[::2], "is a mytoy mmfp model")
+    assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", other))[::2], "is a mytoy mmfp model")
     meta = _resave(model, tmp_path / "meta.pt", lambda b: b["meta"].update(task="waving"))
-    assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", meta))[::2], "trained on task waving")
+    assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", meta))[::2], "trained on task waving")
     meth = _resave(model, tmp_path / "meth.pt", lambda b: b["meta"].update(method="mmfp_noreg"))
-    assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", meth))[::2], "trained as method mmfp_noreg")
+    assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", meth))[::2], "trained as method mmfp_noreg")
     # a manifold of another task passed to train --manifold
     man = _resave(world["manifold"], tmp_path / "man.pt", lambda b: b["spec"].update(name="waving", space="R7", T=720,
                                                                                     q_shape=(7,)))
@@ -332,7 +322,7 @@ def test_checkpoint_of_another_task_is_refused(world, capsys, tmp_path):
 
 def test_malformed_checkpoint_is_one_line(world, capsys, tmp_path):
     bad = _resave(world["model"], tmp_path / "bad.pt", lambda b: b["state_dict"].pop(next(iter(b["state_dict"]))))
-    assert_one_line_error(*_run(capsys, *sample_argv(world, "--checkpoint", bad))[::2], "does not rebuild")
+    assert_one_line_error(*run_cli(capsys, *sample_argv(world, "--checkpoint", bad))[::2], "does not rebuild")
     from mmfp.errors import MMFPError
     from mmfp.methods.checkpoint import load_checkpoint
 

@@ -11,24 +11,11 @@ import numpy as np
 import pytest
 import torch
 
-from mmfp.cli import main
+from helpers import assert_one_line_error, run_cli
 
 TEXT = "Go to the origin."
 
 
-def _run(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
-def assert_one_line_error(rc, err, *needles):
-    assert rc == 2, err
-    lines = [ln for ln in err.strip().splitlines() if ln.startswith("mmfp: error:")]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +50,7 @@ def sample_argv(world, n, *extra, checkpoint=None):
 def test_huge_n_is_refused_at_once(world, capsys, tmp_path):
     out = tmp_path / "s.npz"
     t0 = time.perf_counter()
-    rc, _, err = _run(capsys, *sample_argv(world, 10**12, "--out", out))
+    rc, _, err = run_cli(capsys, *sample_argv(world, 10**12, "--out", out))
     line = assert_one_line_error(rc, err, "-n 1000000000000:", "of trajectories", "lower -n")
     assert time.perf_counter() - t0 < 20, "refused only after sampling started"
     assert "TB" in line or "GB" in line
@@ -76,7 +63,7 @@ def test_n_that_does_not_fit_this_machine(world, capsys, tmp_path, monkeypatch):
 
     monkeypatch.setattr(inference, "available_memory", lambda: 8 * 10**9)
     out = tmp_path / "s.npz"
-    line = assert_one_line_error(*_run(capsys, *sample_argv(world, 10**7, "--out", out))[::2], "-n 10000000:")
+    line = assert_one_line_error(*run_cli(capsys, *sample_argv(world, 10**7, "--out", out))[::2], "-n 10000000:")
     assert "16.1 GB of trajectories" in line and "50% of 8.0 GB available" in line
     assert not out.exists()
     # and the machine's own answer: psutil or /proc/meminfo
@@ -93,7 +80,7 @@ def test_full_disk_is_refused(world, capsys, tmp_path, monkeypatch):
     usage = namedtuple("usage", "total used free")
     monkeypatch.setattr(inference.shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 10**5, 10**5))
     out = tmp_path / "s.npz"
-    assert_one_line_error(*_run(capsys, *sample_argv(world, 1000, "--out", out))[::2], f"--out {out}:", "free")
+    assert_one_line_error(*run_cli(capsys, *sample_argv(world, 1000, "--out", out))[::2], f"--out {out}:", "free")
     assert not out.exists()
 
 
@@ -110,7 +97,7 @@ def test_chunk_sizes():
 @pytest.mark.parametrize("bad", ["0", "-3", "1.5", "abc"])
 def test_bad_chunk_size_is_one_line(world, capsys, tmp_path, bad):
     out = tmp_path / "s.npz"
-    rc, _, err = _run(capsys, *sample_argv(world, 10, "--out", out, "--set", f"sampling.chunk_size={bad}"))
+    rc, _, err = run_cli(capsys, *sample_argv(world, 10, "--out", out, "--set", f"sampling.chunk_size={bad}"))
     assert_one_line_error(rc, err, "sampling.chunk_size")
     assert not out.exists()
 
@@ -122,12 +109,12 @@ def test_chunked_equals_one_call(world, capsys, tmp_path):
 
     n, seed = 100, 3
     one = tmp_path / "one.npz"
-    rc, out, err = _run(capsys, *sample_argv(world, n, "--seed", seed, "--out", one, "--set", "sampling.text_dtype=float32"))
+    rc, out, err = run_cli(capsys, *sample_argv(world, n, "--seed", seed, "--out", one, "--set", "sampling.text_dtype=float32"))
     assert rc == 0, err
     assert f"wrote {one} (({n}, 201, 2))" in out
     for chunk in (16, 32, 48):
         part = tmp_path / f"chunk{chunk}.npz"
-        rc, out, err = _run(capsys, *sample_argv(world, n, "--seed", seed, "--out", part, "--set",
+        rc, out, err = run_cli(capsys, *sample_argv(world, n, "--seed", seed, "--out", part, "--set",
                                                  f"sampling.chunk_size={chunk}", "--set", "sampling.text_dtype=float32"))
         assert rc == 0, err
         assert np.array_equal(np.load(part)["trajectories"], np.load(one)["trajectories"]), chunk
@@ -161,12 +148,12 @@ def _nan_checkpoint(world, path: Path) -> Path:
 def test_non_finite_samples_are_never_written(world, capsys, tmp_path):
     bad = _nan_checkpoint(world, world["tmp"] / "nan.pt")
     out, png = tmp_path / "s.npz", tmp_path / "s.png"
-    rc, _, err = _run(capsys, *sample_argv(world, 40, "--out", out, "--plot", png, "--set", "sampling.chunk_size=16",
+    rc, _, err = run_cli(capsys, *sample_argv(world, 40, "--out", out, "--plot", png, "--set", "sampling.chunk_size=16",
                                            checkpoint=bad))
     assert_one_line_error(rc, err, "non-finite samples", "first: sample 0", "nothing was written", "retrain it")
     assert list(tmp_path.iterdir()) == []
     res = tmp_path / "e.json"
-    rc, _, err = _run(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
+    rc, _, err = run_cli(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
                       "--checkpoint", bad, "--no-progress", "--no-mlflow", "--out", res)
     assert_one_line_error(rc, err, "non-finite samples")
     assert not res.exists()
