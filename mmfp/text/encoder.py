@@ -42,7 +42,9 @@ def _load_model(path: str):  # -> SentenceTransformer
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
     from sentence_transformers import SentenceTransformer
+    from transformers.utils import logging as hf_logging
 
+    hf_logging.disable_progress_bar()  # a weights-loading bar on every command's stderr says nothing to a user
     try:
         return SentenceTransformer(path, device="cpu")
     except Exception as exc:
