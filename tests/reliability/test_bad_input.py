@@ -66,9 +66,9 @@ def env(tmp_path_factory):
 
     mp = MonkeyPatch()
     mp.delenv("MLFLOW_TRACKING_URI", raising=False)
-    mp.delenv("MMFP_POURING_DIR", raising=False)
     root = tmp_path_factory.mktemp("reliability")
-    params = tiny_params_file(root, steps=10)
+    params = tiny_params_file(root, steps=10)  # holds the pouring data folder as an absolute path
+    mp.delenv("MMFP_POURING_DIR", raising=False)  # so that --set tasks.pouring.data_dir=... is what counts
     rc = main(["train", "--task", "toy2d", "--method", "mmfp", "--params", str(params), "--no-progress"])
     assert rc == 0
     yield params
