@@ -107,11 +107,32 @@ class AttributeClassifier(nn.Module):
         return {k: [self.attribute_values[k][i] for i in head(f).argmax(-1).tolist()] for k, head in self.heads.items()}
 
 
+CLASSIFIER_METADATA = ("kind", "task", "config", "data", "n_demos", "test_accuracy")  # hashed with the weights
+
+
+def _intact(blob: dict, path: Path) -> bool:
+    """A cached classifier passes its checksum (one without, written before checksums, passes with a warning)."""
+    import sys
+
+    from mmfp.methods.checkpoint import CHECKSUM_KEY, checkpoint_digest
+
+    if CHECKSUM_KEY not in blob:
+        print(f"mmfp: warning: cached classifier {path} has no checksum; using it unverified "
+              "(delete it to retrain with one)", file=sys.stderr)
+        return True
+    if blob[CHECKSUM_KEY] != checkpoint_digest(blob, CLASSIFIER_METADATA):
+        print(f"mmfp: warning: cached classifier {path} failed its checksum; retraining it", file=sys.stderr)
+        return False
+    return True
+
+
 def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeClassifier, dict[str, float]]:
     """A task's classifier from ``path`` if it was trained with the same config and data, else train and save it.
 
-    The file is read with ``weights_only=True`` (no code runs on load); an unreadable or foreign file is
-    retrained over, atomically."""
+    The file is read with ``weights_only=True`` (no code runs on load) and verified by its checksum; an
+    unreadable, foreign or corrupt file is retrained over, atomically."""
+    from mmfp.methods.checkpoint import CHECKSUM_KEY, checkpoint_digest
+
     clf = AttributeClassifier(data.space, data.horizon, tuple(data.trajectories.shape[2:]), data.attribute_values, cfg)
     fingerprint = data.fingerprint()
     if path.is_file():
@@ -119,7 +140,8 @@ def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeCla
             blob = torch.load(path, map_location="cpu", weights_only=True)
         except Exception:  # noqa: BLE001 - a corrupt or unsafe file is retrained over
             blob = None
-        if isinstance(blob, dict) and blob.get("config") == asdict(cfg) and blob.get("data") == fingerprint:
+        if (isinstance(blob, dict) and blob.get("config") == asdict(cfg) and blob.get("data") == fingerprint
+                and _intact(blob, path)):
             try:
                 clf.load_state_dict(blob["state_dict"])
                 clf.eval()
@@ -131,8 +153,10 @@ def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeCla
     clf.eval()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    torch.save({"kind": "classifier", "task": data.name, "config": asdict(cfg), "data": fingerprint,
-                "n_demos": data.n_demos, "state_dict": clf.state_dict(), "test_accuracy": acc}, tmp)
+    blob = {"kind": "classifier", "task": data.name, "config": asdict(cfg), "data": fingerprint,
+            "n_demos": data.n_demos, "state_dict": clf.state_dict(), "test_accuracy": acc}
+    blob[CHECKSUM_KEY] = checkpoint_digest(blob, CLASSIFIER_METADATA)
+    torch.save(blob, tmp)
     tmp.replace(path)
     return clf, acc
 

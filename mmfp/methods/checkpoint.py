@@ -49,16 +49,17 @@ def _canonical(obj: Any) -> Any:
     return repr(obj)
 
 
-def checkpoint_digest(blob: dict[str, Any]) -> str:
+def checkpoint_digest(blob: dict[str, Any], metadata_keys: tuple[str, ...] = METADATA_KEYS) -> str:
     """``sha256:<hex>`` of a checkpoint dict: every state_dict tensor (sorted by name: name, dtype, shape,
-    bytes), then the canonical JSON of its metadata (method, config, spec, extra, meta)."""
+    bytes), then the canonical JSON of its metadata (``metadata_keys``; methods: method, config, spec, extra,
+    meta)."""
     h = hashlib.sha256()
     state = blob.get("state_dict", {})
     for key in sorted(state):
         t = state[key]
         h.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
         h.update(_tensor_bytes(t))
-    meta = {k: _canonical(blob.get(k)) for k in METADATA_KEYS}
+    meta = {k: _canonical(blob.get(k)) for k in metadata_keys}
     h.update(json.dumps(meta, sort_keys=True, separators=(",", ":")).encode())
     return CHECKSUM_PREFIX + h.hexdigest()
 

@@ -49,3 +49,21 @@ def test_initial_weights_come_from_the_config_seed_not_the_global_rng(pouring):
     AttributeClassifier(pouring.space, pouring.horizon, tuple(pouring.trajectories.shape[2:]), pouring.attribute_values,
                         ClassifierConfig(steps=1, n_test=4))
     assert torch.equal(torch.rand(3), expected)  # the global RNG stream is left as it was
+
+
+def test_corrupt_cached_classifier_is_retrained_not_used(pouring, tmp_path, capsys):
+    cfg = ClassifierConfig(steps=5, n_test=10, hidden=(8,))
+    path = tmp_path / "clf.pt"
+    clf, _ = load_or_train(pouring, cfg, path)
+    blob = torch.load(path, weights_only=True)
+    assert blob["checksum"].startswith("sha256:")
+    key = next(iter(blob["state_dict"]))
+    flipped = blob["state_dict"][key].clone()
+    flipped.view(-1)[:20] = flipped.view(-1)[:20] * -3.0 + 1.0  # corrupt weights, checksum left as it was
+    blob["state_dict"][key] = flipped
+    torch.save(blob, path)
+    again, _ = load_or_train(pouring, cfg, path)
+    assert "failed its checksum; retraining" in capsys.readouterr().err
+    assert torch.equal(again.state_dict()[key], clf.state_dict()[key])  # retrained (same seed), not the flipped one
+    fresh = torch.load(path, weights_only=True)
+    assert torch.equal(fresh["state_dict"][key], clf.state_dict()[key])
