@@ -76,11 +76,12 @@ def test_payload_is_live(tmp_path):
 def test_every_torch_load_is_weights_only():
     from mmfp.config import REPO_ROOT
 
+    needle = "torch." + "load("  # spelled apart so that this scanner does not find itself
     calls = []
-    for folder in ("mmfp", "baselines", "benchmarks"):
+    for folder in ("mmfp", "baselines", "benchmarks", "tests"):
         for f in (REPO_ROOT / folder).rglob("*.py"):
             for i, line in enumerate(f.read_text().splitlines()):
-                if "torch.load(" in line and "``" not in line:
+                if needle in line and "``" not in line:
                     calls.append((f, i, line))
     assert calls
     for f, i, line in calls:
