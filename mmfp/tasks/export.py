@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from mmfp.core.files import atomic_folder
 from mmfp.tasks.base import TaskData
 
 
@@ -16,9 +15,7 @@ def write_task_folder(data: TaskData, out_dir: Path) -> Path:
     """Write ``demos.npz`` (trajectories), ``texts.json`` (annotations, attributes, paraphrases) and
     ``demos.png`` into ``out_dir``, atomically (a temporary folder renamed at the end)."""
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with atomic_folder(out_dir) as tmp:
         np.savez_compressed(tmp / "demos.npz", trajectories=data.trajectories.numpy())
         meta = {
             "task": data.name,
@@ -33,10 +30,4 @@ def write_task_folder(data: TaskData, out_dir: Path) -> Path:
         }
         (tmp / "texts.json").write_text(json.dumps(meta, indent=1))
         data.task.plot_demonstrations(data, tmp / "demos.png")
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out_dir

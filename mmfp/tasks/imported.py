@@ -19,16 +19,15 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import shutil
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mmfp.core.files import atomic_folder
 from mmfp.errors import DataValidationError, MMFPError
-from mmfp.tasks.base import Task, TaskData, TextSpec, annotate, check_trajectories
+from mmfp.tasks.base import Task, TaskData, TextSpec, annotate, check_texts, check_trajectories
 
 NAME_PATTERN = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 TASK_FILE, DEMOS_FILE = "task.json", "demos.npz"
@@ -226,23 +225,8 @@ def import_task(params: Any, name: str, demos: Path, texts: Path, space: str | N
     spec = {"name": name, "space": space, "T": int(x.shape[1]), "n_demos": int(x.shape[0]), "attributes": values,
             "demos": demo_attrs, "texts": entries,
             "source": {"demos_sha256": _sha256(Path(demos)), "texts_sha256": _sha256(Path(texts))}}
-    task = ImportedTask.__new__(ImportedTask)
-    Task.__init__(task, params)
-    task.name, task.space, task.spec, task.attribute_names = name, space, spec, tuple(values)
-    data = build_task_data(name, space, x, values, demo_attrs, entries)
-    data.task = task
-    from mmfp.tasks.base import check_texts
-
-    check_texts(data, *ImportedTask.min_paraphrases)
-    root.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=root))
-    try:
+    check_texts(build_task_data(name, space, x, values, demo_attrs, entries), *ImportedTask.min_paraphrases)
+    with atomic_folder(folder) as tmp:
         np.savez_compressed(tmp / DEMOS_FILE, trajectories=x.astype(np.float32))
         (tmp / TASK_FILE).write_text(json.dumps(spec, indent=1, ensure_ascii=False), encoding="utf-8")
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.rename(folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder
