@@ -62,11 +62,19 @@ tasks:
     start_tolerance: 0.05     # path check: start/goal within this distance
     goal_tolerance: 0.05
     passage_radius: 0.45      # passage = angle at the last inward crossing of this circle
+    # training paraphrases drawn per training text from mmfp/tasks/textdata/<task>.phrasebook.json (templates x
+    # fillers per attribute value; 0: the hand-written ones only), on top of the hand-written ones
+    generated_paraphrases: 120
+    phrasebook_seed: 0
 
   pouring:
     data_dir: ../shared/data/pouring
     T: 480
     rotation_tolerance: 1.0e-4
+    # training paraphrases drawn per training text from mmfp/tasks/textdata/<task>.phrasebook.json (templates x
+    # fillers per attribute value; 0: the hand-written ones only), on top of the hand-written ones
+    generated_paraphrases: 120
+    phrasebook_seed: 0
 
   waving:
     seed: 0
@@ -115,6 +123,10 @@ tasks:
     phase_jitter: 0.6          # rad, uniform +- on the wave's phase at its onset
     wave_window: [0.35, 0.65]  # fraction of T inside every demo's steady wave (checks, features)
     limit_margin: 0.05         # rad kept from every joint limit (validated)
+    # training paraphrases drawn per training text from mmfp/tasks/textdata/<task>.phrasebook.json (templates x
+    # fillers per attribute value; 0: the hand-written ones only), on top of the hand-written ones
+    generated_paraphrases: 120
+    phrasebook_seed: 0
 
 # long trainings (`mmfp train`, `mmfp train-manifold`, their DVC stages) write a resume file every checkpoint_every
 # optimiser steps (0: off) under resume_dir, keyed by the stage's task, method, seed and params hash; after a kill,
@@ -163,6 +175,11 @@ methods:
       # the annotation instead of the annotation itself (pouring robust MMD L1 0.217 -> 0.174, seed 0)
       paraphrase_condition_prob: 0.5
       text_norm: none
+      # beyond the paper: how far a text's tau lies from the nearest training text's, over the 99th percentile of
+      # the training paraphrases' distances (> 1: out of distribution, reported); "project" also moves such a tau
+      # back onto that boundary before the ODE (mmfp/methods/text_support.py); "score": report only; "off"
+      text_support: project
+      support_quantile: 0.99
       solver: midpoint
       ode_steps: 10           # 10 midpoint steps = 20 as good on toy2d (path valid 98.9 % both, seed 0)
       rtol: 1.0e-5
@@ -289,6 +306,7 @@ methods:
       paraphrase_batch: 128
       paraphrase_condition_prob: 0.0
       text_norm: none
+      text_support: "off"     # as in the paper's baselines
       solver: midpoint
       ode_steps: 20
       rtol: 1.0e-5
@@ -310,6 +328,9 @@ sampling:
   text_dtype: bfloat16
   chunk_size: 4096  # samples per chunk of `mmfp sample` (rounded up to a multiple of 16), streamed to --out
   memory_fraction: 0.5  # `mmfp sample` refuses a -n whose samples need more than this share of available memory
+  # `mmfp sample` never returns a motion the task rejects (toy2d: through an obstacle or off start/goal; waving: past a
+  # joint limit): each one is drawn again, up to this many rounds, else the command fails and writes nothing (0: off)
+  max_redraws: 20
 
 evaluation:
   n_samples: 100

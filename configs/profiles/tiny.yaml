@@ -17,3 +17,7 @@ methods:
 evaluation:
   n_samples: 8
   classifier: {steps: 20, n_test: 50}
+tasks:
+  "*": {generated_paraphrases: 12}
+sampling:
+  max_redraws: 0   # tiny models draw few valid paths; the redraw guard has its own tests

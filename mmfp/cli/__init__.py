@@ -22,7 +22,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
 from mmfp.cli import (classifier, data, evaluate, figures, methods, pipeline, profile, report, sample,  # noqa: E402
-                      study, task, train)
+                      study, task, text, train)
 from mmfp.cli.common import Parser  # noqa: E402
 from mmfp.errors import MMFPError  # noqa: E402
 from mmfp.pipeline.tracking import Terminated  # noqa: E402
@@ -32,7 +32,8 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT
 EXIT_TERMINATED = 143  # 128 + SIGTERM
 HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
-COMMAND_MODULES = (task, data, train, sample, evaluate, report, classifier, figures, study, pipeline, profile, methods)
+COMMAND_MODULES = (task, data, train, sample, evaluate, report, classifier, figures, study, pipeline, profile, methods,
+                   text)
 
 
 def build_parser() -> Parser:

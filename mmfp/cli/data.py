@@ -71,7 +71,7 @@ def cmd_embed(args: argparse.Namespace) -> int:
     params = load(args)
     data = tasks.load(tasks.check_task_name(args.task, params), params)
     texts = [s.text for s in data.texts]
-    texts += [p for t in texts for p in data.paraphrases_train[t]] + [p for t in texts for p in data.paraphrases_heldout[t]]
+    texts += [p for t in texts for p in data.training_paraphrases(t)] + [p for t in texts for p in data.paraphrases_heldout[t]]
     enc = TextEncoder.from_params(params)
     vecs = enc.encode(texts)
     out = Path(args.out)

@@ -45,4 +45,9 @@ def cmd_sample(args: argparse.Namespace) -> int:
         print(f"wrote {s.png}")
     if s.npz is None and s.png is None:
         print(f"sampled {tuple(s.shape)} from run {s.run_id}; pass --out FILE.npz or --plot FILE.png to keep them")
+    if s.ood_score is not None:
+        print(f"text OOD score {s.ood_score:.2f} ({'out of' if s.ood_score > 1 else 'within'} the training texts' "
+              "region; > 1 is out of distribution)")
+    if s.redrawn:
+        print(f"{s.redrawn} invalid motion(s) were drawn again (sampling.max_redraws)")
     return 0

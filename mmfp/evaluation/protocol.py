@@ -4,8 +4,9 @@ For each text: ``n_samples`` samples; biased MMD^2 against the demos annotated w
 kernel exp(-d^2 / h) with h the mean pairwise d^2 among all the task's demos. Levels average over texts;
 robust MMD samples from the held-out paraphrases of each training text instead. Accuracy: the share of
 samples whose attributes are right, decided by the task's scorer (attribute classifiers trained on the
-demonstrations, or geometric checks such as toy2d's path validity); extra task metrics (pouring: robot
-feasibility) come from the task too. Nothing here depends on which task it is.
+demonstrations, or geometric checks such as toy2d's path validity); robust accuracy is the same score on the
+samples of the held-out paraphrases, so it measures whether a new wording still gets the motion it asks for;
+extra task metrics (pouring: robot feasibility) come from the task too. Nothing here depends on which task it is.
 """
 
 from __future__ import annotations
@@ -48,12 +49,18 @@ class EvalResult:
     per_text: list[dict[str, Any]] = field(default_factory=list)
     classifier_accuracy: dict[str, float] = field(default_factory=dict)
     extra: dict[str, float | None] = field(default_factory=dict)  # task-specific (pouring: ik_feasible...)
+    robust_accuracy: dict[str, float] = field(default_factory=dict)  # accuracy columns on held-out paraphrases
+    # share of texts per group ("seen", "robust") whose OOD score exceeds 1, and the median score (methods that
+    # measure it: MMFP's text support)
+    text_ood: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return {
             "mmd": self.mmd,
             "robust_mmd": self.robust_mmd,
             "accuracy": self.accuracy,
+            "robust_accuracy": self.robust_accuracy,
+            "text_ood": self.text_ood,
             "jerk": self.jerk,
             "sample_ms": self.sample_ms,
             "classifier_accuracy": self.classifier_accuracy,
@@ -132,9 +139,10 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
     task = data.task
     scorer = task.scorer(data)
     per_text, jerks, times = [], [], []
-    hits: dict[str, list[np.ndarray]] = {}
+    hits: dict[str, dict[str, list[np.ndarray]]] = {"seen": {}, "robust": {}}
     seen_samples: list[tuple[EvalText, torch.Tensor]] = []
-    for item in tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False):
+    ood = model.text_ood_score([item.text for item in items]) if hasattr(model, "text_ood_score") else None
+    for k, item in enumerate(tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False)):
         t0 = time.perf_counter()
         x = model.sample([item.text], n, gen)[0]
         times.append(time.perf_counter() - t0)
@@ -144,10 +152,12 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         score = mmd2(x, ref, h, data.space)
         row = {"text": item.text, "group": item.group, "level": item.level, "attributes": item.attributes,
                "mmd": score}
+        if ood is not None:
+            row["ood_score"] = float(ood[k])
+        for k, v in scorer.correct(x, item.attributes).items():
+            hits[item.group].setdefault(k, []).append(v)
+            row[f"acc_{k}"] = float(v.mean())
         if item.group == "seen":
-            for k, v in scorer.correct(x, item.attributes).items():
-                hits.setdefault(k, []).append(v)
-                row[f"acc_{k}"] = float(v.mean())
             jerks.append(jerk(x, data.space))
             seen_samples.append((item, x))
         per_text.append(row)
@@ -158,12 +168,24 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         return {f"level {lv}": float(np.mean([r["mmd"] for r in per_text if r["group"] == group and r["level"] == lv]))
                 for lv in levels}
 
-    accuracy = {k: float(np.concatenate(v).mean()) for k, v in hits.items()}
-    accuracy = {k: accuracy[k] for k in task.accuracy_columns() if k in accuracy}
+    text_ood = {}
+    if ood is not None:
+        for group in ("seen", "robust"):
+            scores = np.array([r["ood_score"] for r in per_text if r["group"] == group])
+            if len(scores):
+                text_ood[f"{group}_share"] = float((scores > 1.0).mean())
+                text_ood[f"{group}_median"] = float(np.median(scores))
+
+    def share(group: str) -> dict[str, float]:
+        acc = {k: float(np.concatenate(v).mean()) for k, v in hits[group].items()}
+        return {k: acc[k] for k in task.accuracy_columns() if k in acc}
+
     return EvalResult(
         mmd=by_level("seen"),
         robust_mmd=by_level("robust"),
-        accuracy=accuracy,
+        accuracy=share("seen"),
+        robust_accuracy=share("robust"),
+        text_ood=text_ood,
         jerk=float(np.mean(jerks)) if jerks else float("nan"),
         sample_ms=1000.0 * float(np.median(times)),
         per_text=per_text,

@@ -90,6 +90,9 @@ class LossModule(L.LightningModule):
     def setup_data(self, data: dict[str, Any]) -> None:
         """Called once before training with the full training tensors (fit normalisation here)."""
 
+    def after_fit(self, data: dict[str, Any]) -> None:
+        """Called once after training with the same tensors (calibrate what depends on the trained weights)."""
+
     def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         raise NotImplementedError
 
@@ -185,6 +188,11 @@ class MotionMethod(LossModule):
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """(len(texts), n, T, *Q) trajectories in data units, without gradients."""
         raise NotImplementedError
+
+    def text_ood_score(self, texts: Sequence[str]) -> torch.Tensor | None:
+        """(len(texts),) how far each text lies outside the texts the model was trained on (> 1: out of
+        distribution; :mod:`mmfp.methods.text_support`), or None for a method that does not measure it."""
+        return None
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError(f"{self.name} has no encoder")

@@ -175,7 +175,7 @@ class FastSampler:
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """(len(texts), n, T, *Q); consumes the generator as ``MMFP.sample`` does (all noise, then decoding)."""
         with torch.inference_mode():
-            taus = [self.model.flow.h(self.text_vector(t)[None])[0] for t in texts]
+            taus = [self.model.condition(self.model.flow.h(self.text_vector(t)[None]))[0] for t in texts]
             z0 = torch.randn(len(texts) * n, self.m, generator=generator)
             z = torch.cat([self.latent(tau, z0[i * n : (i + 1) * n]) for i, tau in enumerate(taus)])
             x = self.decode(z)

@@ -19,7 +19,10 @@ from mmfp.core.nets import TimeConditionedMLP
 from mmfp.methods.base import MethodConfig
 from mmfp.methods.paths import AffineProbPath, CondOTProbPath
 from mmfp.methods.solvers import SOLVERS, ODESolver
-from mmfp.methods.text_conditioning import TextEmbedding, paraphrase_regulariser
+from mmfp.methods.text_conditioning import TextEmbedding, attribute_contrast, paraphrase_regulariser
+
+
+TEXT_SUPPORT_MODES = ("off", "score", "project")
 
 
 @dataclass
@@ -32,6 +35,14 @@ class LatentFlowConfig(MethodConfig):
     paraphrase_batch: int = 128
     paraphrase_condition_prob: float = 0.0  # also condition the flow loss on paraphrases (0 = paper)
     text_norm: str = "none"  # "none" (paper) or "sphere": tau / |tau|
+    # beyond the paper (mmfp/methods/text_support.py): "off", "score" (measure how far a text lies outside the
+    # training texts' region of tau space) or "project" (also move an outlying tau back inside it before the ODE)
+    text_support: str = "off"
+    support_quantile: float = 0.99  # the region's radius: this quantile of training paraphrase-to-text distances
+    # beyond the paper: weight of a supervised contrast on tau over training texts and paraphrases grouped by the
+    # attribute values they name (mmfp.methods.text_conditioning.attribute_contrast; 0 = off), and its margin
+    attribute_weight: float = 0.0
+    attribute_margin: float = 1.0
     solver: str = "midpoint"
     ode_steps: int = 20
     rtol: float = 1e-5
@@ -43,6 +54,14 @@ class LatentFlowConfig(MethodConfig):
             raise MMFPError(f"latent flow solver {self.solver!r} unknown; choose one of {SOLVERS}")
         if self.text_norm not in ("none", "sphere"):
             raise MMFPError("text_norm must be 'none' or 'sphere'")
+        if self.text_support is False:  # YAML 1.1 reads an unquoted off as false
+            self.text_support = "off"
+        if self.text_support not in TEXT_SUPPORT_MODES:
+            raise MMFPError(f"text_support {self.text_support!r} unknown; choose one of {', '.join(TEXT_SUPPORT_MODES)}")
+        if not 0.0 < self.support_quantile <= 1.0:
+            raise MMFPError(f"support_quantile must be in (0, 1], got {self.support_quantile}")
+        if self.attribute_weight < 0 or self.attribute_margin <= 0:
+            raise MMFPError("attribute_weight must be >= 0 and attribute_margin > 0")
         if self.gamma < 0 or self.text_dim < 1 or self.ode_steps < 1:
             raise MMFPError("gamma must be >= 0, text_dim and ode_steps >= 1")
 
@@ -70,14 +89,21 @@ class LatentFlow(nn.Module):
         c_anchor: torch.Tensor,
         c_para: torch.Tensor,
         generator: torch.Generator | None = None,
+        c_groups: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """z (B, m) target codes, c (B, c_dim) their texts; c_anchor, c_para (K, c_dim) text/paraphrase pairs."""
+        """z (B, m) target codes, c (B, c_dim) their texts; c_anchor, c_para (K, c_dim) text/paraphrase pairs;
+        c_groups: sentences (S, c_dim) and the index of the attribute set each names (S,), for the attribute term."""
         z0 = torch.randn(z.shape, generator=generator)
         s = self.path.sample_times(z.shape[0], generator)
         sample = self.path.sample(z0, z, s)
         fm = ((self.v(sample.x_s, self.h(c), s) - sample.dx_s) ** 2).sum(-1).mean()
         reg = paraphrase_regulariser(self.h, c_anchor, c_para) if self.cfg.gamma > 0 else torch.zeros(())
-        return fm + self.cfg.gamma * reg, {"flow_matching": fm.detach(), "text_reg": reg.detach()}
+        loss, logs = fm + self.cfg.gamma * reg, {"flow_matching": fm.detach(), "text_reg": reg.detach()}
+        if self.cfg.attribute_weight > 0 and c_groups is not None:
+            attr = attribute_contrast(self.h(c_groups[0]), c_groups[1], self.cfg.attribute_margin)
+            loss = loss + self.cfg.attribute_weight * attr
+            logs["attribute_contrast"] = attr.detach()
+        return loss, logs
 
     @torch.no_grad()
     def sample(self, tau: torch.Tensor, z0: torch.Tensor, return_path: bool = False) -> torch.Tensor:

@@ -13,6 +13,7 @@ import torch
 from mmfp.methods.base import MotionMethod, TaskSpec
 from mmfp.methods.latent_flow import LatentFlow, LatentFlowConfig
 from mmfp.methods.manifold import ManifoldConfig, MotionManifold
+from mmfp.methods.text_support import TextSupport
 
 
 class MMFP(MotionMethod):
@@ -29,6 +30,7 @@ class MMFP(MotionMethod):
         self.manifold.requires_grad_(False)
         m = manifold.config.latent_dim
         self.flow = LatentFlow(m, spec.text_dim, config)
+        self.support = TextSupport(config.text_dim)
         self.register_buffer("z_mean", torch.zeros(m))
         self.register_buffer("z_std", torch.ones(m))
 
@@ -73,13 +75,40 @@ class MMFP(MotionMethod):
         kp = torch.randint(0, max(para.shape[0], 1), (cfg.paraphrase_batch,), generator=gen)
         c_anchor = batch["text_vecs"][owner[kp]] if para.shape[0] else para[:0]
         c_para = para[kp] if para.shape[0] else para[:0]
-        return self.flow.loss(z_all[demo], c, c_anchor, c_para, generator=gen)
+        groups = None
+        if cfg.attribute_weight > 0 and "text_group" in batch:
+            # texts and paraphrases alike, labelled by the attribute set of their text
+            sentences = torch.cat([batch["text_vecs"], para])
+            labels = torch.cat([batch["text_group"], batch["text_group"][owner]])
+            pick_s = torch.randint(0, sentences.shape[0], (cfg.paraphrase_batch,), generator=gen)
+            groups = (sentences[pick_s], labels[pick_s])
+        return self.flow.loss(z_all[demo], c, c_anchor, c_para, generator=gen, c_groups=groups)
+
+    @torch.no_grad()
+    def after_fit(self, data: dict[str, Any]) -> None:
+        """Calibrate the text support on the training texts and their training paraphrases (what the flow saw)."""
+        if self.config.text_support == "off":
+            return
+        self.support.fit(self.flow.h(data["text_vecs"]), self.flow.h(data["para_vecs"]), data["para_owner"],
+                         self.config.support_quantile)
 
     # ---- generation --------------------------------------------------------------------------
+    def condition(self, tau: torch.Tensor) -> torch.Tensor:
+        """The flow's condition for raw taus (B, p): projected into the text support under
+        ``text_support: project``, else tau itself."""
+        return self.support.project(tau) if self.config.text_support == "project" else tau
+
     def text_embedding(self, texts: Sequence[str]) -> torch.Tensor:
-        """tau = h(c) for each text: (len(texts), p); each distinct text encoded once."""
+        """The flow's condition for each text, (len(texts), p): tau = h(c) (each distinct text encoded once), kept
+        inside the text support under ``text_support: project``."""
         with torch.no_grad():
-            return self.text_vectors(texts, self.flow.h)
+            return self.condition(self.text_vectors(texts, self.flow.h))
+
+    def text_ood_score(self, texts: Sequence[str]) -> torch.Tensor | None:
+        if self.config.text_support == "off" or not self.support.fitted:
+            return None
+        with torch.no_grad():
+            return self.support.score(self.text_vectors(texts, self.flow.h))
 
     @torch.no_grad()
     def sample_latent(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None,
@@ -118,7 +147,7 @@ class MMFP(MotionMethod):
 
 class MMFPNoReg(MMFP):
     """MMFP without the paraphrase robustness term (gamma = 0); it sees no paraphrases at all, so the
-    paraphrase conditioning of the flow loss is off too."""
+    paraphrase conditioning of the flow loss and the text support (calibrated on paraphrases) are off too."""
 
     name = "mmfp_noreg"
     params_section = "mmfp"
@@ -126,4 +155,4 @@ class MMFPNoReg(MMFP):
     def __init__(self, config: LatentFlowConfig, spec: TaskSpec, manifold: MotionManifold) -> None:
         from dataclasses import replace
 
-        super().__init__(replace(config, gamma=0.0, paraphrase_condition_prob=0.0), spec, manifold)
+        super().__init__(replace(config, gamma=0.0, paraphrase_condition_prob=0.0, text_support="off"), spec, manifold)

@@ -25,6 +25,7 @@ import numbers
 import os
 import secrets
 import shutil
+import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +35,7 @@ import torch
 
 from mmfp.errors import MMFPError
 
-SUMMARY_KEYS = ("mmd", "robust_mmd", "accuracy", "jerk", "sample_ms")
+SUMMARY_KEYS = ("mmd", "robust_mmd", "accuracy", "robust_accuracy", "text_ood", "jerk", "sample_ms")
 DEFAULT_CHUNK_SIZE = 4096
 DEFAULT_MEMORY_FRACTION = 0.5
 NOISE_BLOCK = 16  # torch's CPU normal sampler fills blocks of 16 values: chunk boundaries on multiples of it
@@ -54,6 +55,8 @@ class Samples:
     npz: Path | None = None
     png: Path | None = None
     shape: tuple[int, ...] = field(default=())
+    ood_score: float | None = None  # how far the text lies outside the training texts (> 1: out of distribution)
+    redrawn: int = 0  # samples the task rejected (invalid motions) and drawn again
 
     def __post_init__(self) -> None:
         if not self.shape:
@@ -226,12 +229,48 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     held = torch.empty(shape, dtype=torch.float32) if npz is None and len(sizes) > 1 else None
     first = None
 
+    ood = model.text_ood_score([text])
+    ood_score = None if ood is None else float(ood[0])
+    if ood_score is not None and ood_score > 1.0:
+        policy = getattr(model.config, "text_support", "score")
+        moved = " its condition was moved back inside that region;" if policy == "project" else ""
+        print(f"mmfp: warning: {text!r} lies outside the training texts (OOD score {ood_score:.2f} > 1: farther from "
+              f"the nearest training text than 99% of its paraphrases);{moved} check that the motion is the one you "
+              "asked for", file=sys.stderr)
+    redraws = int(params.get("sampling", {}).get("max_redraws", 0))
+    redrawn = 0
+
+    def draw(size: int, start: int) -> torch.Tensor:
+        """size samples, each one the task rejects (invalid motion) drawn again, up to ``redraws`` rounds."""
+        nonlocal redrawn
+        x = sampler.sample([text], size, gen)[0]
+        _check_finite(x, method, text, task, start)
+        bad = _invalid(x)
+        for _ in range(redraws):
+            if bad is None or not bad.any():
+                break
+            fresh = sampler.sample([text], int(bad.sum()), gen)[0]
+            _check_finite(fresh, method, text, task, start)
+            x = x.clone()
+            x[torch.as_tensor(bad)] = fresh
+            redrawn += int(bad.sum())
+            bad = _invalid(x)
+        if bad is not None and bad.any():
+            raise MMFPError(f"{method} gave {int(bad.sum())} of {size} motions for {text!r} that {task} rejects "
+                            f"(invalid: e.g. through an obstacle or past a joint limit) even after {redraws} redraws "
+                            "(sampling.max_redraws); nothing was written. Rephrase the text closer to the training "
+                            f"texts (mmfp task show {task}) or retrain the model")
+        return x
+
+    def _invalid(x: torch.Tensor):
+        valid = data.task.valid_motions(data, x) if redraws > 0 else None
+        return None if valid is None else ~valid
+
     def run(write: Callable | None) -> None:
         nonlocal first
         start = 0
         for size in sizes:
-            x = sampler.sample([text], size, gen)[0]
-            _check_finite(x, method, text, task, start)
+            x = draw(size, start)
             if first is None:
                 first = x
             if held is not None:
@@ -243,9 +282,11 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     if npz is not None:
         import numpy as np
 
-        extras = {"text": np.array(text), "task": np.array(task), "method": np.array(method), "run_id": np.array(rid)}
+        extras = {"text": np.array(text), "task": np.array(task), "method": np.array(method), "run_id": np.array(rid),
+                  "ood_score": np.array(np.nan if ood_score is None else ood_score), "redrawn": np.array(redrawn)}
         with npz_stream(npz, "trajectories", shape, extras) as write:
             run(write)
+            extras["redrawn"] = np.array(redrawn)
     else:
         run(None)
     x = held if held is not None else first
@@ -253,7 +294,7 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
         from mmfp.reporting.figures import plot_samples
 
         plot_samples(data, [text], x[None, :N_PLOT], png, n_show=min(n, N_PLOT), title=f"{method} (run {rid[:8]})")
-    return Samples(x, rid, npz, png, shape)
+    return Samples(x, rid, npz, png, shape, ood_score=ood_score, redrawn=redrawn)
 
 
 def evaluate_to_json(params: Any, task: str, method: str, run_id: str | None = None, checkpoint: Path | None = None,

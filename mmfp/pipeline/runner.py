@@ -52,8 +52,9 @@ def text_batch(data: TaskData, encoder: TextEncoder) -> dict[str, torch.Tensor]:
     texts = [s.text for s in data.texts]
     pairs = torch.tensor([[i, texts.index(t)] for i, t, _ in data.annotations], dtype=torch.long)
     para, owner, counts, offsets = [], [], [], []
+    groups: dict[str, int] = {}
     for k, t in enumerate(texts):
-        ps = data.paraphrases_train.get(t, [])
+        ps = data.training_paraphrases(t)
         offsets.append(len(para))
         counts.append(len(ps))
         para += ps
@@ -66,6 +67,9 @@ def text_batch(data: TaskData, encoder: TextEncoder) -> dict[str, torch.Tensor]:
         "para_owner": torch.tensor(owner, dtype=torch.long),
         "para_count": torch.tensor(counts, dtype=torch.long),
         "para_offset": torch.tensor(offsets, dtype=torch.long),
+        # index of each text's attribute set (texts naming the same values share it)
+        "text_group": torch.tensor([groups.setdefault(json.dumps(s.attributes, sort_keys=True), len(groups))
+                                    for s in data.texts], dtype=torch.long),
     }
 
 

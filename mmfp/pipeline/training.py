@@ -207,4 +207,5 @@ def fit(module: LossModule, data: dict[str, Any], seed: int, logger: Any = None,
     if resume is not None and resume.enabled:
         resume.path.unlink(missing_ok=True)
     module.eval()
+    module.after_fit(data)
     return module

@@ -22,17 +22,21 @@ from mmfp.tasks.base import Task
 CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper", "carried"]
 CARRIED_MARK = " †"
 SCALAR_METRICS = ("jerk", "sample_ms")
-BASE_HEADERS = {"mmd": "MMD", "robust_mmd": "robust MMD", "accuracy": "acc.", "jerk": "jerk", "sample_ms": "ms / 100"}
+BASE_HEADERS = {"mmd": "MMD", "robust_mmd": "robust MMD", "accuracy": "acc.", "robust_accuracy": "robust acc.",
+                "jerk": "jerk", "sample_ms": "ms / 100"}
+LEVEL_METRICS = ("mmd", "robust_mmd", "accuracy", "robust_accuracy")  # metric -> {column: value} in a metrics blob
 
 
 def columns_of(task: Task) -> list[tuple[str, str]]:
     """(metric, column) pairs of a task's result table, asked of the Task: its text levels, whether it
-    reports robust MMD, its accuracy columns and its extra metrics."""
+    reports robust MMD, its accuracy columns (on the training texts, then on the held-out paraphrases) and its
+    extra metrics."""
     levels = [f"level {lv}" for lv in task.levels()]
     cols = [("mmd", lv) for lv in levels]
     if task.report_robust_mmd:
         cols += [("robust_mmd", lv) for lv in levels]
     cols += [("accuracy", a) for a in task.accuracy_columns()]
+    cols += [("robust_accuracy", a) for a in task.accuracy_columns()]
     cols += [("jerk", "all"), ("sample_ms", "all")]
     cols += [(key, "all") for key, _ in task.extra_columns]
     return cols
@@ -40,13 +44,13 @@ def columns_of(task: Task) -> list[tuple[str, str]]:
 
 def higher_is_better(task: Task) -> set[str]:
     """Metrics whose best value is the largest: accuracies and the task's extra (fraction) metrics."""
-    return {"accuracy"} | {key for key, _ in task.extra_columns}
+    return {"accuracy", "robust_accuracy"} | {key for key, _ in task.extra_columns}
 
 
 def long_rows(blob: dict[str, Any], scalar_metrics: Iterable[str] = SCALAR_METRICS) -> list[dict[str, Any]]:
     """One evaluation JSON -> rows (metric, column, value)."""
     rows = []
-    for metric in ("mmd", "robust_mmd", "accuracy"):
+    for metric in LEVEL_METRICS:
         for col, v in blob.get(metric, {}).items():
             rows.append({"metric": metric, "column": col, "value": float(v)})
     for metric in scalar_metrics:
@@ -79,9 +83,10 @@ def collect_from_mlflow(params: dict[str, Any], task: str, scalar_metrics: Itera
         seen.add(key)
         for name, value in run.data.metrics.items():
             metric, _, col = name.partition("/")
-            if metric in ("mmd", "robust_mmd", "accuracy"):
+            if metric in LEVEL_METRICS:
                 rows.append({"task": task, "method": key[0], "seed": int(key[1]), "metric": metric,
-                             "column": col.replace("_", " ") if metric != "accuracy" else col, "value": value})
+                             "column": col.replace("_", " ") if metric in ("mmd", "robust_mmd") else col,
+                             "value": value})
             elif metric in scalar_metrics:
                 rows.append({"task": task, "method": key[0], "seed": int(key[1]), "metric": metric, "column": "all",
                              "value": value})

@@ -52,6 +52,8 @@ class TaskData:
         texts: the distinct training texts with the attributes they name.
         paraphrases_train: text -> paraphrases used in training (robustness term).
         paraphrases_heldout: text -> paraphrases used only for robust MMD.
+        paraphrases_generated: text -> paraphrases drawn from the task's phrasebook (:meth:`Task.phrasebook`),
+            used in training like ``paraphrases_train`` but never held back as tuning validation texts.
         space: ``"R<n>"`` (``"R2"``, ``"R7"``...) or ``"SE3"``.
         meta: extra per-task data (obstacles, start, model paths...).
         task: the :class:`Task` that built this data (scorer, pictures, columns).
@@ -68,6 +70,11 @@ class TaskData:
     space: str
     meta: dict[str, Any] = field(default_factory=dict)
     task: "Task | None" = field(default=None, repr=False, compare=False)
+    paraphrases_generated: dict[str, list[str]] = field(default_factory=dict)
+
+    def training_paraphrases(self, text: str) -> list[str]:
+        """The hand-written training paraphrases of ``text``, then its generated ones."""
+        return list(self.paraphrases_train.get(text, [])) + list(self.paraphrases_generated.get(text, []))
 
     @property
     def n_demos(self) -> int:
@@ -128,6 +135,7 @@ def check_texts(data: TaskData, min_train: int = 5, min_heldout: int = 3) -> Non
             raise DataValidationError(f"{data.name}: demo {i} ({data.attributes[i]}) is annotated by no text; "
                                       "add a text whose attributes it matches (a text naming none matches every demo)")
     train_para = {p for ps in data.paraphrases_train.values() for p in ps}
+    train_para |= {p for ps in data.paraphrases_generated.values() for p in ps}
     for text, ps in data.paraphrases_heldout.items():
         for p in ps:
             if p in train_texts or p in train_para:
@@ -192,9 +200,34 @@ class Task:
         if self._data is None:
             data = self.build()
             data.task = self
+            data.paraphrases_generated = self.generated_paraphrases(data)
             check_texts(data, *self.min_paraphrases)
             self._data = data
         return self._data
+
+    def phrasebook_path(self) -> Path | None:
+        """The task's phrasebook (templates and fillers per attribute value; :mod:`mmfp.text.phrasebook`), if any."""
+        return None
+
+    def generated_paraphrases(self, data: TaskData) -> dict[str, list[str]]:
+        """``tasks.<name>.generated_paraphrases`` sentences per training text drawn from the phrasebook
+        (seeded by ``tasks.<name>.phrasebook_seed``, the task and the text); none without a phrasebook. Sentences
+        equal to a training text, a hand-written paraphrase or a held-out paraphrase (up to case, spaces and
+        punctuation) are never drawn."""
+        cfg = self.config()
+        n = int(cfg.get("generated_paraphrases", 0) or 0)
+        path = self.phrasebook_path()
+        if n <= 0 or path is None or not Path(path).is_file():
+            return {}
+        from mmfp.text.phrasebook import Phrasebook, seed_for
+
+        book = Phrasebook.from_file(path)
+        taken = [s.text for s in data.texts]
+        taken += [p for ps in data.paraphrases_train.values() for p in ps]
+        taken += [p for ps in data.paraphrases_heldout.values() for p in ps]
+        base_seed = int(cfg.get("phrasebook_seed", 0))
+        return {s.text: book.generate(dict(s.attributes), n, seed_for(self.name, s.text, base_seed), exclude=taken)
+                for s in data.texts}
 
     def levels(self) -> list[int]:
         return sorted({s.level for s in self.text_sets()[0]})
@@ -218,6 +251,11 @@ class Task:
         from mmfp.evaluation.classifiers import ClassifierScorer
 
         return ClassifierScorer(data, self.params, self.joint_column)
+
+    def valid_motions(self, data: TaskData, x: torch.Tensor) -> np.ndarray | None:
+        """Whether each trajectory of x (n, T, *Q) is a motion the task allows (toy2d: a collision-free path from
+        start to goal; waving: within the joint limits), bool (n,); None where the task cannot check."""
+        return None
 
     def extra_metrics(self, data: TaskData, seen: Sequence[tuple[TextSpec, torch.Tensor]]) -> dict[str, float | None]:
         """Task-specific metrics of the samples of the seen texts (e.g. robot feasibility); keys of

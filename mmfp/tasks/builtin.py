@@ -28,6 +28,11 @@ def load_builtin_texts(name: str) -> tuple[list[TextSpec], dict[str, list[str]],
     return specs, para_train, para_held
 
 
+def builtin_phrasebook(name: str) -> Path:
+    """A built-in task's phrasebook (``mmfp/tasks/textdata/<name>.phrasebook.json``)."""
+    return TEXT_DIR / f"{name}.phrasebook.json"
+
+
 def builtin_task_data(task: Task, x: np.ndarray, attributes: list[dict[str, str]], values: dict[str, list[str]],
                       T: int, q_shape: tuple[int, ...], meta: dict[str, Any] | None = None) -> TaskData:
     """Assemble (and shape-check) a built-in task's data from its demos x (N, T, *Q) and their attributes."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from mmfp.errors import DataValidationError, MMFPError
 from mmfp.tasks.base import Task, TaskData
-from mmfp.tasks.builtin import builtin_task_data, load_builtin_texts
+from mmfp.tasks.builtin import builtin_phrasebook, builtin_task_data, load_builtin_texts
 
 STYLES = ("water", "wine")
 DIRECTIONS = ("very left", "left", "middle", "right", "very right")
@@ -314,6 +314,9 @@ class PouringTask(Task):
 
     def text_sets(self):
         return load_builtin_texts(self.name)
+
+    def phrasebook_path(self):
+        return builtin_phrasebook(self.name)
 
     def build(self) -> TaskData:
         cfg = self.config()

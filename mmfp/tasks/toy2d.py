@@ -15,7 +15,7 @@ from scipy.interpolate import CubicSpline
 
 from mmfp.errors import DataValidationError
 from mmfp.tasks.base import Task, TaskData
-from mmfp.tasks.builtin import builtin_task_data, load_builtin_texts
+from mmfp.tasks.builtin import builtin_phrasebook, builtin_task_data, load_builtin_texts
 
 PASSAGES = ("upper", "lower", "left", "right")
 PASSAGE_ANGLES = {"right": 0.0, "upper": np.pi / 2, "left": np.pi, "lower": -np.pi / 2}
@@ -225,6 +225,9 @@ class Toy2DTask(Task):
     def text_sets(self):
         return load_builtin_texts(self.name)
 
+    def phrasebook_path(self):
+        return builtin_phrasebook(self.name)
+
     def build(self) -> TaskData:
         cfg = self.config()
         x, attributes, geometry = generate_toy2d(cfg)
@@ -233,6 +236,9 @@ class Toy2DTask(Task):
 
     def accuracy_columns(self) -> list[str]:
         return ["path", "passage"]
+
+    def valid_motions(self, data: TaskData, x) -> np.ndarray:
+        return data.meta["geometry"].is_valid_path(x.numpy())
 
     @property
     def uses_classifier(self) -> bool:

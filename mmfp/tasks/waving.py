@@ -43,7 +43,7 @@ import numpy as np
 
 from mmfp.errors import DataValidationError, MMFPError
 from mmfp.tasks.base import Task, TaskData
-from mmfp.tasks.builtin import builtin_task_data, load_builtin_texts
+from mmfp.tasks.builtin import builtin_phrasebook, builtin_task_data, load_builtin_texts
 
 DIRECTIONS = ("very left", "left", "front", "right", "very right")
 STYLES = ("very big", "big", "small")
@@ -435,11 +435,18 @@ class WavingTask(Task):
     def text_sets(self):
         return load_builtin_texts(self.name)
 
+    def phrasebook_path(self):
+        return builtin_phrasebook(self.name)
+
     def build(self) -> TaskData:
         cfg = self.config()
         x, attributes = generate_waving(cfg)
         return builtin_task_data(self, x, attributes, {"direction": list(DIRECTIONS), "style": list(STYLES)},
                                  int(cfg["T"]), (7,))
+
+    def valid_motions(self, data: TaskData, x) -> np.ndarray:
+        """Every step within the Panda's joint limits."""
+        return within_joint_limits(x.numpy())
 
     def new_axis(self, fig, rows: int, cols: int, k: int):
         return fig.add_subplot(rows, cols, k)

@@ -32,6 +32,9 @@ class StudyDefinition:
     timeout: float | None = None
     n_samples: int = 50  # samples per validation text
     val_fraction: float = 0.34  # share of each text's training paraphrases held back for validation
+    # weight of the smoothness term of the objective: jerk_weight x log10(samples' jerk / demonstrations' jerk)
+    # (0: the objective ignores smoothness, as the first studies did; see mmfp.tuning.objective)
+    jerk_weight: float = 0.0
     seed: int = 0
     # pruning (single objective): the validation metric reported each epoch, divided by the value of the params
     # key ``prune_divide_by`` when set. It must be comparable across trials: MMFP's val/loss adds gamma x the

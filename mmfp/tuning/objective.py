@@ -2,8 +2,10 @@
 
 A trial trains on the task with part of the training paraphrases held back, and scores *validation texts*
 (those held-back paraphrases; never the held-out paraphrases of robust MMD): objective = mean validation MMD
-over levels + (1 - mean accuracy), to be minimised (a documented scalarisation; both terms are in [0, 2] and
-of equal weight). Each trial is a nested MLflow run under one parent run per study.
+over levels + (1 - mean accuracy) + jerk_weight x log10(jerk of the samples / jerk of the demonstrations), to be
+minimised (a documented scalarisation: the first two terms are in [0, 2] and of equal weight; the smoothness term
+keeps a study from trading smooth motions for accuracy, which the first studies without it did). Each trial is a
+nested MLflow run under one parent run per study.
 """
 
 from __future__ import annotations
@@ -48,13 +50,19 @@ def validation_split(data, fraction: float):
     return train, val
 
 
-def scalarise(result) -> float:
-    """Mean validation MMD over levels + (1 - mean accuracy over the task's accuracy columns)."""
+def scalarise(result, jerk_weight: float = 0.0, demo_jerk: float | None = None) -> float:
+    """Mean validation MMD over levels + (1 - mean accuracy over the task's accuracy columns)
+    [+ jerk_weight x log10(result.jerk / demo_jerk) when both are given]."""
+    import math
+
     import numpy as np
 
     mmd = float(np.mean(list(result.mmd.values())))
     acc = float(np.mean(list(result.accuracy.values()))) if result.accuracy else 0.0
-    return mmd + (1.0 - acc)
+    value = mmd + (1.0 - acc)
+    if jerk_weight and demo_jerk and math.isfinite(result.jerk) and result.jerk > 0:
+        value += jerk_weight * math.log10(result.jerk / demo_jerk)
+    return value
 
 
 def pruning_callback(trial, monitor: str, divide_by: float = 1.0):
@@ -115,7 +123,13 @@ def run_trial(defn: StudyDefinition, base: Params, trial, parent_run_id: str | N
             mlflow.set_tag("optuna_state", "PRUNED")
             raise
         result = evaluate(model, data, params, texts=val_texts, n_samples=defn.n_samples, progress=False)
-        value = scalarise(result)
+        demo_jerk = None
+        if defn.jerk_weight:
+            from mmfp.evaluation.metrics import jerk
+
+            demo_jerk = jerk(data.trajectories, data.space)
+            mlflow.log_metric("val_jerk_ratio", result.jerk / demo_jerk)
+        value = scalarise(result, defn.jerk_weight, demo_jerk)
         from mmfp.pipeline.evaluation_runs import flat_metrics
 
         mlflow.log_metrics({f"val_{k}": v for k, v in flat_metrics(result.to_json()).items()})

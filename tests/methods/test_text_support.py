@@ -1,0 +1,55 @@
+"""The text support: calibration, scores, projection, saving and loading (mmfp/methods/text_support.py)."""
+
+import torch
+
+from mmfp.methods.text_support import TextSupport
+
+
+def _fitted(quantile: float = 1.0) -> TextSupport:
+    support = TextSupport(2)
+    anchors = torch.tensor([[0.0, 0.0], [10.0, 0.0]])
+    paras = torch.tensor([[0.5, 0.0], [0.0, 1.0], [10.0, 0.25]])
+    support.fit(anchors, paras, torch.tensor([0, 0, 1]), quantile)
+    return support
+
+
+def test_radius_is_the_quantile_of_paraphrase_to_anchor_distances():
+    assert torch.isclose(_fitted(1.0).radius, torch.tensor(1.0))
+    assert _fitted(0.5).radius < 1.0
+
+
+def test_score_is_distance_to_nearest_anchor_over_radius():
+    support = _fitted()
+    score = support.score(torch.tensor([[0.0, 0.5], [10.0, 3.0], [5.0, 0.0]]))
+    assert torch.allclose(score, torch.tensor([0.5, 3.0, 5.0]))
+
+
+def test_project_moves_only_outliers_onto_the_ball_of_their_nearest_anchor():
+    support = _fitted()
+    tau = torch.tensor([[0.0, 0.5], [10.0, 3.0], [4.0, 3.0]])
+    out = support.project(tau)
+    assert torch.equal(out[0], tau[0])  # inside: unchanged
+    assert torch.allclose(out[1], torch.tensor([10.0, 1.0]))
+    assert torch.allclose(out[2], torch.tensor([0.8, 0.6]))  # nearest anchor is (0, 0), distance 5 -> 1
+    assert (support.score(out) <= 1.0 + 1e-6).all()
+
+
+def test_unfitted_support_scores_zero_and_projects_nothing():
+    support = TextSupport(3)
+    tau = torch.randn(4, 3)
+    assert not support.fitted
+    assert torch.equal(support.score(tau), torch.zeros(4))
+    assert torch.equal(support.project(tau), tau)
+    support.fit(torch.randn(2, 3), torch.zeros(0, 3), torch.zeros(0, dtype=torch.long), 0.99)
+    assert not support.fitted  # no paraphrases: nothing to calibrate the radius on
+
+
+def test_state_dict_round_trip_and_checkpoints_without_a_support():
+    support = _fitted()
+    fresh = TextSupport(2)
+    fresh.load_state_dict(support.state_dict())
+    assert torch.equal(fresh.anchors, support.anchors) and torch.equal(fresh.radius, support.radius)
+    holder = torch.nn.Module()
+    holder.support = TextSupport(2)
+    holder.load_state_dict({}, strict=True)  # an older checkpoint: loads, unfitted
+    assert not holder.support.fitted
