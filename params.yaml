@@ -228,6 +228,7 @@ methods:
       atol: 1.0e-5
       prediction: data        # predict x_1 (not the velocity): toy2d seed 0 path valid 0 % -> 99.4 %, jerk 0.43 -> 3e-4
       min_remaining: 1.0e-3
+      conditioning: input     # text and time into the first layer only (input) or every layer (every_layer)
       standardize: true
       steps: 6000
       steps_per_epoch: 100

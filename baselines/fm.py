@@ -44,6 +44,7 @@ class FMConfig(MethodConfig):
     # parameterisation leaves far less residual noise in the samples (see the note of the baselines issue)
     prediction: str = "velocity"
     min_remaining: float = 1e-3  # clamp on 1 - s when turning a data prediction into a velocity
+    conditioning: str = "input"  # text and time into the first layer ("input") or every layer ("every_layer")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -71,7 +72,7 @@ class FlowMatching(MotionMethod):
         self.coords = FlatCoordinates(spec.space, spec.T, spec.q_shape)
         D = self.coords.dim
         self.velocity = TextConditionedField(D, spec.text_dim, config.text_hidden, config.text_embed_dim,
-                                             config.velocity_hidden, D, config.time_freqs)
+                                             config.velocity_hidden, D, config.time_freqs, config.conditioning)
         self.path = CondOTProbPath()
         self._cache = FlatDataCache()
 

@@ -42,3 +42,12 @@ for _task in ("toy2d", "pouring", "waving"):
                                    budget=TRIAL_BUDGET[_task], n_trials=30,
                                    # flow-matching loss per latent dimension: comparable across m and gamma
                                    prune_monitor="val/flow_matching", prune_divide_by=f"manifold.{_task}.latent_dim"))
+
+# The same search with smoothness in the objective (jerk_weight x log10(jerk / the demonstrations' jerk); see
+# mmfp.tuning.objective): the first studies' bests traded smooth samples for accuracy (tuned pouring jerk 4.1e-4
+# against 1.2e-4 untuned). Trained with the generated paraphrases of params.yaml, like the pipeline.
+SMOOTH_JERK_WEIGHT = 0.2
+for _task in ("pouring", "waving"):
+    register_study(StudyDefinition(name=f"mmfp-smooth-{_task}", task=_task, method="mmfp", space=SPACE.for_task(_task),
+                                   budget=TRIAL_BUDGET[_task], n_trials=12, jerk_weight=SMOOTH_JERK_WEIGHT,
+                                   prune_monitor="val/flow_matching", prune_divide_by=f"manifold.{_task}.latent_dim"))

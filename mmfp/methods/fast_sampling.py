@@ -118,6 +118,8 @@ class FastSampler:
         """Sentence-BERT vector (dim,) of one text: the encoder's cache if it has it, else one forward pass."""
         encoder = self.model._text_encoder
         text = check_text(text)
+        if not hasattr(encoder, "_memory"):  # an ensemble of encoders: each member's own (cached) path
+            return encoder.encode([text])[0]
         cached = encoder._memory.get(text)
         if cached is not None:
             return torch.from_numpy(cached)

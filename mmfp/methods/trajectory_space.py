@@ -16,18 +16,25 @@ import torch
 from torch import nn
 
 from mmfp.errors import MMFPError
-from mmfp.core.nets import TimeConditionedMLP, mlp
+from mmfp.core.nets import DenselyConditionedMLP, TimeConditionedMLP, mlp
 from mmfp.core.representation import TrajectoryCoordinates
 
 
+CONDITIONINGS = ("input", "every_layer")
+
+
 class TextConditionedField(nn.Module):
-    """f(x (B, d), c (B, c_dim), s (B,) or scalar) -> (B, out_dim); s in [0, 1]."""
+    """f(x (B, d), c (B, c_dim), s (B,) or scalar) -> (B, out_dim); s in [0, 1]. ``conditioning``: the text and
+    time enter the first layer only (``input``, as in the paper's baselines) or every layer (``every_layer``)."""
 
     def __init__(self, x_dim: int, text_in_dim: int, text_hidden: Sequence[int], text_embed_dim: int,
-                 hidden: Sequence[int], out_dim: int, time_freqs: int) -> None:
+                 hidden: Sequence[int], out_dim: int, time_freqs: int, conditioning: str = "input") -> None:
         super().__init__()
+        if conditioning not in CONDITIONINGS:
+            raise MMFPError(f"conditioning {conditioning!r} unknown; choose one of {', '.join(CONDITIONINGS)}")
         self.h = mlp(text_in_dim, tuple(text_hidden), text_embed_dim)
-        self.net = TimeConditionedMLP(x_dim, text_embed_dim, tuple(hidden), out_dim, n_freq=time_freqs)
+        net = TimeConditionedMLP if conditioning == "input" else DenselyConditionedMLP
+        self.net = net(x_dim, text_embed_dim, tuple(hidden), out_dim, n_freq=time_freqs)
 
     def forward(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         return self.net(x, self.h(c), s)

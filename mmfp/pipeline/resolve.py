@@ -241,7 +241,8 @@ def _hash_tree(path: Path, root: Path) -> dict[str, str]:
 
 def task_input_files(params: Mapping[str, Any], name: str, root: Path = REPO_ROOT) -> list[Path]:
     """Files and folders a task reads besides code and params: ``Task.input_files()`` when the task defines it;
-    else its text file ``mmfp/tasks/textdata/<name>.json``, an imported task's folder, and every existing path
+    else its text file ``mmfp/tasks/textdata/<name>.json`` and phrasebook (``<name>.phrasebook.json``), an imported
+    task's folder, and every existing path
     named by a ``*_dir`` / ``*_file`` / ``*_path`` key of its configuration."""
     from mmfp.config import resolve_path
 
@@ -249,9 +250,10 @@ def task_input_files(params: Mapping[str, Any], name: str, root: Path = REPO_ROO
     if task is not None and hasattr(task, "input_files"):
         return [Path(p) for p in task.input_files()]
     found: list[Path] = []
-    text = Path(root, "mmfp", "tasks", "textdata", f"{name}.json")
-    if text.is_file():
-        found.append(text)
+    for text in (Path(root, "mmfp", "tasks", "textdata", f"{name}.json"),
+                 Path(root, "mmfp", "tasks", "textdata", f"{name}.phrasebook.json")):  # texts, generated paraphrases
+        if text.is_file():
+            found.append(text)
     folder = getattr(task, "folder", None)
     if folder is not None and Path(folder).exists():
         found.append(Path(folder))

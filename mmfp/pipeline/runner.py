@@ -381,5 +381,10 @@ def load_model(params: dict[str, Any], task: str, method: str, run_id: str | Non
         path, label = tracking.download_checkpoint(params, rid), f"model/model.pt of run {rid}"
     data = data if data is not None else tasks.load(task, params)
     model = load_checkpoint(path, label, expect=expectation(data, method))
-    model.attach_text_encoder(TextEncoder.from_params(params))
+    encoder = TextEncoder.from_params(params)
+    if int(model.spec.text_dim) != encoder.dim:
+        raise MMFPError(f"{label} was trained on {model.spec.text_dim}-dim text vectors, but text.model "
+                        f"{encoder.model_name} gives {encoder.dim}-dim ones; set text.model (--set text.model=...) to "
+                        "the encoder it was trained with")
+    model.attach_text_encoder(encoder)
     return model, rid

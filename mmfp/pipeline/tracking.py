@@ -166,8 +166,30 @@ def setup(params: dict[str, Any]):
 
     logging.getLogger("mlflow").setLevel(logging.WARNING)
     logging.getLogger("alembic").setLevel(logging.WARNING)
-    mlflow.set_tracking_uri(tracking_uri(params))
+    uri = tracking_uri(params)
+    mlflow.set_tracking_uri(uri)
+    if uri.startswith("sqlite:///") and uri not in _INITIALISED:
+        _initialise_sqlite_store(mlflow, Path(uri[len("sqlite:///") :]))
+        _INITIALISED.add(uri)
     return mlflow
+
+
+_INITIALISED: set[str] = set()
+
+
+def _initialise_sqlite_store(mlflow, db: Path) -> None:
+    """Create (or migrate) the sqlite store's schema under an exclusive file lock beside it: two processes opening a
+    new ``mlflow.db`` at once (two study workers, parallel DVC stages) otherwise race in MLflow's alembic migrations
+    ("Online migration expected to match one row ... 0 found") and one of them fails."""
+    import fcntl
+
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(db.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            mlflow.MlflowClient().search_experiments(max_results=1)  # opens the store: schema created or migrated
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 EXPERIMENT_KIND_TAG = "mlflow.experimentKind"

@@ -53,3 +53,26 @@ def test_state_dict_round_trip_and_checkpoints_without_a_support():
     holder.support = TextSupport(2)
     holder.load_state_dict({}, strict=True)  # an older checkpoint: loads, unfitted
     assert not holder.support.fitted
+
+
+def test_attribute_contrast_pulls_same_sets_and_pushes_others_to_the_margin():
+    from mmfp.methods.text_conditioning import attribute_contrast
+
+    tau = torch.tensor([[0.0, 0.0], [0.0, 0.0], [3.0, 0.0]])
+    assert float(attribute_contrast(tau, torch.tensor([0, 0, 1]), margin=1.0)) == 0.0  # same together, others far
+    close = torch.tensor([[0.0, 0.0], [1.0, 0.0], [0.5, 0.0]])
+    loss = attribute_contrast(close, torch.tensor([0, 0, 1]), margin=1.0)
+    assert torch.isclose(loss, torch.tensor(1.0 + 0.25))  # pull |1|^2 + push (1 - 0.5)^2
+    assert float(attribute_contrast(tau[:1], torch.tensor([0]), 1.0)) == 0.0
+
+
+def test_densely_conditioned_net_feeds_the_condition_to_every_layer():
+    from mmfp.core.nets import DenselyConditionedMLP
+
+    torch.manual_seed(0)
+    net = DenselyConditionedMLP(10, 3, (8, 8), 10, n_freq=2)
+    x, s = torch.randn(4, 10), torch.rand(4)
+    a, b = net(x, torch.zeros(4, 3), s), net(x, torch.ones(4, 3), s)
+    assert a.shape == (4, 10) and not torch.allclose(a, b)
+    assert all(layer.in_features == d + 3 + 1 + 4 for layer, d in zip(net.layers, (10, 8)))
+    assert net.out.in_features == 8 + 8

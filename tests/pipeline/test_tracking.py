@@ -121,3 +121,22 @@ def test_evaluation_run_name(store):
     assert run.info.run_name == "evaluate · ddpm · toy2d · seed 2"
     assert run.data.tags["stage"] == "evaluate" and run.data.tags["model_run_id"] == "model-run-1"
     assert run.data.metrics["mmd/level_1"] == 0.5
+
+
+def test_processes_opening_a_new_store_at_once_all_succeed(tmp_path):
+    """Several processes creating the same new sqlite store at once (parallel stages, study workers): the schema is
+    created under a lock, so none fails in MLflow's migrations."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from mmfp.pipeline import tracking; "
+            "p = {'mlflow': {'tracking_uri': 'sqlite:///' + sys.argv[1], 'artifact_root': sys.argv[2]}}; "
+            "print(tracking.experiment_id(p, 'toy2d'))")
+    db = tmp_path / "mlflow.db"
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(db), str(tmp_path / "art")], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env={**__import__("os").environ,
+                                                                      "MLFLOW_TRACKING_URI": ""})
+             for _ in range(4)]
+    results = [p.communicate(timeout=180) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [err[-300:] for _, err in results]
+    assert len({out.strip() for out, _ in results}) == 1  # one experiment, the same id for all
