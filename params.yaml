@@ -180,6 +180,11 @@ methods:
       # back onto that boundary before the ODE (mmfp/methods/text_support.py); "score": report only; "off"
       text_support: project
       support_quantile: 0.99
+      # beyond the paper: a supervised contrast on tau over texts and paraphrases grouped by the attribute values
+      # they name (pull the same request together, push others beyond the margin); 0 = off. Seed 0, held-out
+      # paraphrases: toy2d passage 96.8 -> 100 %, pouring both 87.5 -> 89.4 % (docs/robustness.md)
+      attribute_weight: 1.0
+      attribute_margin: 1.0
       solver: midpoint
       ode_steps: 10           # 10 midpoint steps = 20 as good on toy2d (path valid 98.9 % both, seed 0)
       rtol: 1.0e-5
@@ -235,7 +240,9 @@ methods:
       lr: 1.0e-3
       weight_decay: 0.0
     toy2d: {}                             # tuned: configs/tuned/fm-toy2d.yaml
-    waving: {batch_size: 64, steps: 2500} # D = 5040; ~3-4 min on one thread; tuned: configs/tuned/fm-waving.yaml
+    # D = 5040; tuned: configs/tuned/fm-waving.yaml. 2500 steps left FM under-trained (seed 0, seen accuracy both
+    # 43.5 % over 3 seeds before); 10,000 steps with the text fed to every layer: 83.7 % (docs/results.md), ~14 min
+    waving: {batch_size: 64, steps: 10000, conditioning: every_layer}
   rfm:    # baselines/rfm.py: Riemannian flow matching on SE(3)^T (pouring)
     default:
       velocity_hidden: [512, 512, 512]

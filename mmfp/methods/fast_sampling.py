@@ -112,12 +112,15 @@ class FastSampler:
             w = self.coords._weights()
             self._inv_w = (self.coords.scale / w).reshape(1, 1, 6)
         self._st = None
+        self._vectors: dict[str, torch.Tensor] = {}  # texts encoded by this sampler (one sample call may ask twice)
 
     # ---- text -------------------------------------------------------------------------------
     def text_vector(self, text: str) -> torch.Tensor:
         """Sentence-BERT vector (dim,) of one text: the encoder's cache if it has it, else one forward pass."""
         encoder = self.model._text_encoder
         text = check_text(text)
+        if text in self._vectors:
+            return self._vectors[text]
         if not hasattr(encoder, "_memory"):  # an ensemble of encoders: each member's own (cached) path
             return encoder.encode([text])[0]
         cached = encoder._memory.get(text)
@@ -130,7 +133,8 @@ class FastSampler:
         with torch.inference_mode():
             features = st.preprocess([text]) if hasattr(st, "preprocess") else st.tokenize([text])
             vec = st(dict(features))["sentence_embedding"][0]
-        return vec.clone()
+        self._vectors[text] = vec.clone()
+        return self._vectors[text]
 
     # ---- latent ODE --------------------------------------------------------------------------
     def _biases(self, tau: torch.Tensor) -> torch.Tensor:

@@ -110,6 +110,13 @@ class MMFP(MotionMethod):
         with torch.no_grad():
             return self.support.score(self.text_vectors(texts, self.flow.h))
 
+    def ood_score_of_vectors(self, c: torch.Tensor) -> torch.Tensor | None:
+        """:meth:`text_ood_score` of Sentence-BERT vectors c (B, c_dim) already computed."""
+        if self.config.text_support == "off" or not self.support.fitted:
+            return None
+        with torch.no_grad():
+            return self.support.score(self.flow.h(c))
+
     @torch.no_grad()
     def sample_latent(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None,
                       return_path: bool = False) -> torch.Tensor:
@@ -147,7 +154,8 @@ class MMFP(MotionMethod):
 
 class MMFPNoReg(MMFP):
     """MMFP without the paraphrase robustness term (gamma = 0); it sees no paraphrases at all, so the
-    paraphrase conditioning of the flow loss and the text support (calibrated on paraphrases) are off too."""
+    paraphrase conditioning of the flow loss, the attribute contrast and the text support (all three use
+    paraphrases) are off too."""
 
     name = "mmfp_noreg"
     params_section = "mmfp"
@@ -155,4 +163,5 @@ class MMFPNoReg(MMFP):
     def __init__(self, config: LatentFlowConfig, spec: TaskSpec, manifold: MotionManifold) -> None:
         from dataclasses import replace
 
-        super().__init__(replace(config, gamma=0.0, paraphrase_condition_prob=0.0, text_support="off"), spec, manifold)
+        super().__init__(replace(config, gamma=0.0, paraphrase_condition_prob=0.0, text_support="off",
+                                 attribute_weight=0.0), spec, manifold)

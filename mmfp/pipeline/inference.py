@@ -229,7 +229,9 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     held = torch.empty(shape, dtype=torch.float32) if npz is None and len(sizes) > 1 else None
     first = None
 
-    ood = model.text_ood_score([text])
+    # scored on the vector the sampler itself conditions on (the fast path encodes the text its own way)
+    ood = (model.ood_score_of_vectors(sampler.text_vector(text)[None]) if isinstance(sampler, FastSampler)
+           else model.text_ood_score([text]))
     ood_score = None if ood is None else float(ood[0])
     if ood_score is not None and ood_score > 1.0:
         policy = getattr(model.config, "text_support", "score")

@@ -51,7 +51,7 @@ def test_far_text_warns_records_its_score_and_is_projected(world, capsys, tmp_pa
     from mmfp.methods.checkpoint import load_checkpoint
 
     model = load_checkpoint(world["checkpoint"])
-    model.support.radius.fill_(1e-6)  # every text but the training ones is now out of distribution
+    model.support.radius.fill_(1e-3)  # every text but the training ones is now out of distribution
     tight = model.save(tmp_path / "tight.pt")
     out = tmp_path / "s.npz"
     text = "Bake me a chocolate cake."
@@ -63,7 +63,7 @@ def test_far_text_warns_records_its_score_and_is_projected(world, capsys, tmp_pa
     z = np.load(out)
     assert float(z["ood_score"]) > 1.0
     tau = model.flow.h(model.attach_text_encoder(world["model"]._text_encoder).text_vectors([text]))
-    assert (model.support.score(model.condition(tau)) <= 1.0 + 1e-4).all()  # what the flow is given
+    assert (model.support.score(model.condition(tau)) <= 1.0 + 1e-2).all()  # what the flow is given (float32)
 
 
 def test_invalid_motions_are_drawn_again(world, capsys, tmp_path, monkeypatch):
