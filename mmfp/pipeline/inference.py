@@ -295,7 +295,8 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     if png is not None:
         from mmfp.reporting.figures import plot_samples
 
-        plot_samples(data, [text], x[None, :N_PLOT], png, n_show=min(n, N_PLOT), title=f"{method} (run {rid[:8]})")
+        source = f"run {rid[:8]}" if rid else Path(checkpoint).name if checkpoint is not None else "checkpoint"
+        plot_samples(data, [text], x[None, :N_PLOT], png, n_show=min(n, N_PLOT), title=f"{method} ({source})")
     return Samples(x, rid, npz, png, shape, ood_score=ood_score, redrawn=redrawn)
 
 

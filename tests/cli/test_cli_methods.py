@@ -62,6 +62,13 @@ def test_train_sample_evaluate(trained, capsys, tmp_path):
     assert set(blob["accuracy"]) == {"path", "passage"}
     assert all(0 <= v <= 1 for v in blob["accuracy"].values())
     assert blob["jerk"] >= 0
+    # robust accuracy: the same columns, scored on the samples of the 20 held-out paraphrases
+    assert set(blob["robust_accuracy"]) == {"path", "passage"}
+    robust = [r for r in blob["per_text"] if r["group"] == "robust"]
+    assert len(robust) == 20 and all("acc_path" in r and "ood_score" in r for r in robust)
+    passage = [r["acc_passage"] for r in robust if "acc_passage" in r]
+    assert blob["robust_accuracy"]["passage"] == pytest.approx(sum(passage) / len(passage))
+    assert set(blob["text_ood"]) == {"seen_share", "seen_median", "robust_share", "robust_median"}
 
     texts = tmp_path / "texts.json"
     texts.write_text(json.dumps([{"text": "Head to the origin using the upper gap", "passage": "upper"},

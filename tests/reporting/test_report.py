@@ -106,3 +106,22 @@ def test_report_reads_only_the_pipelines_seeds(metrics_dir, tmp_path):
     assert main(args + ["--set", "seeds=[0]"]) == 0
     csv = pd.read_csv(out / "pouring.csv")
     assert set(csv[csv.method == "mmfp"]["n_seeds"]) == {1}
+
+
+def test_robust_accuracy_columns_when_the_metrics_have_them(metrics_dir, tmp_path):
+    """Blobs with robust_accuracy get 'robust acc.' columns (percent, best in bold); blobs without show '–'."""
+    f = metrics_dir / "pouring" / "mmfp" / "seed0.json"
+    blob = json.loads(f.read_text())
+    blob["robust_accuracy"] = {"style": 0.95, "direction": 0.6, "both": 0.55}
+    f.write_text(json.dumps(blob))
+    out = tmp_path / "tables"
+    assert main(["report", "--task", "pouring", "--metrics-dir", str(metrics_dir), "--out", str(out)]) == 0
+    md = (out / "pouring.md").read_text()
+    header = next(line for line in md.splitlines() if line.startswith("| method"))
+    assert "robust acc. style" in header and "robust acc. both" in header
+    mmfp_line = next(line for line in md.splitlines() if line.startswith("| MMFP "))
+    assert "**55.0 ± 0.0**" in mmfp_line
+    mmp_line = next(line for line in md.splitlines() if line.startswith("| MMP "))
+    assert mmp_line.count("–") >= 3
+    csv = pd.read_csv(out / "pouring.csv")
+    assert set(csv[csv.metric == "robust_accuracy"]["column"]) == {"style", "direction", "both"}
