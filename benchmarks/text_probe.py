@@ -51,7 +51,7 @@ def probe(task: str, model: str, generated: int, show_failures: bool) -> tuple[d
         pred = clf.predict(x_test)
         scores[attribute] = float(np.mean(pred == y_test))
         if show_failures:
-            failures += [f"{task} {attribute}: {text!r} is {want!r}, probe says {got!r}"
+            failures += [f"{task} {attribute}: {text!r} is {str(want)!r}, probe says {str(got)!r}"
                          for (text, _), want, got in zip(test, y_test, pred) if want != got]
     return scores, failures
 
