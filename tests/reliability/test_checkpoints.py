@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from helpers import assert_one_line_error, run_cli
+from helpers import assert_one_line_error, run_cli, tiny_toy2d_mmfp
 
 TEXT = "Go to the origin."
 
@@ -37,25 +37,10 @@ def write_payload(path: Path, marker: Path) -> Path:
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """A tiny trained toy2d MMFP (2 steps) and its manifold, saved; params of their own tmp folder."""
-    from conftest import tiny_params_file
-
-    from mmfp import tasks
-    from mmfp.config import load_params
-    from mmfp.pipeline.runner import fit_manifold, fit_method
-    from mmfp.text.encoder import TextEncoder
-
-    tmp = tmp_path_factory.mktemp("ckpt")
     with pytest.MonkeyPatch.context() as mp:
         mp.delenv("MLFLOW_TRACKING_URI", raising=False)
-        params_file = tiny_params_file(tmp, steps=2)
-        params = load_params(params_file)
-        data = tasks.load("toy2d", params)
-        manifold = fit_manifold(params, data, 0, progress=False)
-        manifold.meta = {"task": "toy2d", "seed": 0, "method": "manifold"}
-        model = fit_method(params, "mmfp", data, TextEncoder.from_params(params), 0, manifold, progress=False)
-        model.meta = {"task": "toy2d", "seed": 0, "method": "mmfp"}
-        yield {"tmp": tmp, "params_file": params_file, "params": params, "data": data,
-               "model": model.save(tmp / "mmfp.pt"), "manifold": manifold.save(tmp / "manifold.pt")}
+        w = tiny_toy2d_mmfp(tmp_path_factory.mktemp("ckpt"))
+        yield {**w, "model": w["checkpoint"]}
 
 
 def sample_argv(world, *extra):

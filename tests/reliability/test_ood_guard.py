@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from helpers import assert_one_line_error, run_cli
+from helpers import assert_one_line_error, run_cli, tiny_toy2d_mmfp
 
 TEXT = "Go to the origin."
 
@@ -15,24 +15,9 @@ TEXT = "Go to the origin."
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     """A tiny trained toy2d MMFP (2 steps) with a fitted text support, saved."""
-    from conftest import tiny_params_file
-
-    from mmfp import tasks
-    from mmfp.config import load_params
-    from mmfp.pipeline.runner import fit_manifold, fit_method
-    from mmfp.text.encoder import TextEncoder
-
-    tmp = tmp_path_factory.mktemp("ood")
     with pytest.MonkeyPatch.context() as mp:
         mp.delenv("MLFLOW_TRACKING_URI", raising=False)
-        params_file = tiny_params_file(tmp, steps=2)
-        params = load_params(params_file)
-        data = tasks.load("toy2d", params)
-        model = fit_method(params, "mmfp", data, TextEncoder.from_params(params), 0,
-                           fit_manifold(params, data, 0, progress=False), progress=False)
-        model.meta = {"task": "toy2d", "seed": 0, "method": "mmfp"}
-        yield {"tmp": tmp, "params_file": params_file, "params": params, "model": model,
-               "checkpoint": model.save(tmp / "mmfp.pt")}
+        yield tiny_toy2d_mmfp(tmp_path_factory.mktemp("ood"))
 
 
 def argv(world, n, *extra, checkpoint=None):
