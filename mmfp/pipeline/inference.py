@@ -236,9 +236,10 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     if ood_score is not None and ood_score > 1.0:
         policy = getattr(model.config, "text_support", "score")
         moved = " its condition was moved back inside that region;" if policy == "project" else ""
+        share = float(getattr(model.config, "support_quantile", 0.99))
         print(f"mmfp: warning: {text!r} lies outside the training texts (OOD score {ood_score:.2f} > 1: farther from "
-              f"the nearest training text than 99% of its paraphrases);{moved} check that the motion is the one you "
-              "asked for", file=sys.stderr)
+              f"the nearest training text than {share:.0%} of its paraphrases);{moved} check that the motion is the "
+              "one you asked for", file=sys.stderr)
     redraws = int(params.get("sampling", {}).get("max_redraws", 0))
     redrawn = 0
 
