@@ -330,10 +330,13 @@ methods:
     waving: {}
   # --- end manifold baselines ---
 
-# `mmfp sample` (mmfp/fast_sampling.py): Sentence-BERT's transformer in bfloat16 for new texts (cosine >= 0.9999
-# to float32, ~4 ms less per text on one thread); float32 gives MMFP.sample's numbers exactly. Evaluation: float32.
+# `mmfp sample` (mmfp/methods/fast_sampling.py): for new texts, Sentence-BERT's transformer, and the latent velocity
+# net, in bfloat16 with pre-packed weights (cosine >= 0.9999 to the float32 text vector; accuracy and jerk as float32:
+# reports/benchmarks/fast_path_accuracy_*.md); needs a CPU with bfloat16 matrix instructions (AMX or AVX512-BF16),
+# else float32 runs. float32 gives MMFP.sample's numbers. The decoder, evaluation and the tables: always float32.
 sampling:
   text_dtype: bfloat16
+  ode_dtype: bfloat16
   chunk_size: 4096  # samples per chunk of `mmfp sample` (rounded up to a multiple of 16), streamed to --out
   memory_fraction: 0.5  # `mmfp sample` refuses a -n whose samples need more than this share of available memory
   # `mmfp sample` never returns a motion the task rejects (toy2d: through an obstacle or off start/goal; waving: past a

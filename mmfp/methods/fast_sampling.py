@@ -9,10 +9,18 @@ stage times are fixed), and (3) decodes SE(3) poses with a closed-form Rodrigues
 instead of stacked 3 x 3 matrix products. ``tests/test_fast_sampling.py`` checks it against ``MMFP.sample``
 (same generator seed, same numbers to float tolerance).
 
-Optionally (``sampling.text_dtype: bfloat16`` in params.yaml, the default for ``mmfp sample``) the transformer of
-Sentence-BERT runs in bfloat16 (pooling and everything after it stay float32). For one short sentence its cost is
-reading its weights, so halving their size cuts the text encoding from ~11 to ~7 ms on one thread, with cosine
-similarity >= 0.9999 to the float32 vector (tested). Evaluation and the tables always use float32.
+Optionally (``sampling`` in params.yaml; the defaults of ``mmfp sample``), parts run on the CPU's bfloat16 matrix
+units through pre-packed oneDNN weights (:mod:`mmfp.core.packed`):
+
+* ``text_dtype: bfloat16``: Sentence-BERT's transformer (pooling and everything after it stay float32); cosine
+  similarity >= 0.9999 to the float32 vector (tested).
+* ``ode_dtype: bfloat16``: the latent velocity net (the ODE state, its updates and the text network stay float32).
+
+The decoder always runs in float32: jerk differentiates its output three times, and bfloat16 rounding there shows.
+
+``float32`` everywhere gives ``MMFP.sample``'s numbers (to float tolerance); evaluation and the tables always use
+``MMFP.sample``. On a CPU without native bfloat16 matrix instructions every part runs in float32.
+``benchmarks/fast_path_accuracy.py`` scores the bfloat16 path with the evaluation protocol.
 """
 
 from __future__ import annotations
@@ -24,11 +32,13 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from mmfp.core.packed import PackedLinear, bf16_matmul_supported, fast_elu, pack_linear_layers
 from mmfp.methods.solvers import ODESolver
 from mmfp.text.encoder import check_text
 
 FIXED_STEP_SOLVERS = ("euler", "midpoint", "rk4")
 TEXT_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+ODE_DTYPES = TEXT_DTYPES
 
 
 def _float32_token_embeddings(module: nn.Module, inputs, features: dict) -> dict:
@@ -36,10 +46,13 @@ def _float32_token_embeddings(module: nn.Module, inputs, features: dict) -> dict
     return {**features, "token_embeddings": features["token_embeddings"].float()}
 
 
-def reduced_precision_copy(st: nn.Module, dtype: torch.dtype) -> nn.Module:
-    """A copy of a SentenceTransformer whose first (transformer) module computes in ``dtype``."""
+def reduced_precision_copy(st: nn.Module, dtype: torch.dtype, packed: bool = False) -> nn.Module:
+    """A copy of a SentenceTransformer whose first (transformer) module computes in ``dtype`` (``packed``: with its
+    linear layers' weights pre-packed for one sentence's tokens, :func:`mmfp.core.packed.pack_linear_layers`)."""
     st = copy.deepcopy(st)
     st[0].to(dtype)
+    if packed:
+        pack_linear_layers(st[0], dtype, in_place=True)
     st[0].register_forward_hook(_float32_token_embeddings)
     return st
 
@@ -52,10 +65,14 @@ def _linear_layers(net: nn.Sequential) -> list[nn.Linear]:
     return layers
 
 
-def _mlp_tail(x: torch.Tensor, layers: list[nn.Linear]) -> torch.Tensor:
-    """ELU then the remaining Linear layers (x is the first layer's pre-activation)."""
+def _mlp_tail(x: torch.Tensor, layers: list) -> torch.Tensor:
+    """ELU then the remaining layers (x is the first layer's pre-activation): ``nn.Linear`` (float32 addmm) or
+    packed layers (:mod:`mmfp.core.packed`), which take and give their own dtype."""
     for layer in layers:
-        x = torch.addmm(layer.bias, F.elu(x), layer.weight.t())
+        if isinstance(layer, nn.Linear):
+            x = torch.addmm(layer.bias, fast_elu(x.float()), layer.weight.t())
+        else:
+            x = layer(fast_elu(x.float()))  # the activation in float32: vectorised, and exact
     return x
 
 
@@ -84,15 +101,18 @@ def so3_exp_elementwise(w: torch.Tensor) -> torch.Tensor:
 class FastSampler:
     """``sample(texts, n, generator)`` -> (len(texts), n, T, *Q) for a trained MMFP, as ``MMFP.sample`` does.
 
-    ``benchmarks/sample_speed.py`` times its three parts: :meth:`text_vector`, :meth:`latent`, :meth:`decode`.
+    ``benchmarks/latency.py`` times its three parts: :meth:`text_vector`, :meth:`latent`, :meth:`decode`.
     """
 
-    def __init__(self, model, text_dtype: str = "float32") -> None:
-        if text_dtype not in TEXT_DTYPES:
-            from mmfp.errors import MMFPError
+    def __init__(self, model, text_dtype: str = "float32", ode_dtype: str = "float32") -> None:
+        from mmfp.errors import MMFPError
 
-            raise MMFPError(f"sampling.text_dtype {text_dtype!r} unknown; choose one of {', '.join(TEXT_DTYPES)}")
-        self.text_dtype = TEXT_DTYPES[text_dtype]
+        for key, value, allowed in (("text_dtype", text_dtype, TEXT_DTYPES), ("ode_dtype", ode_dtype, ODE_DTYPES)):
+            if value not in allowed:
+                raise MMFPError(f"sampling.{key} {value!r} unknown; choose one of {', '.join(allowed)}")
+        native = bf16_matmul_supported()  # else bfloat16 would be emulated, slower than float32: use float32
+        self.text_dtype = TEXT_DTYPES[text_dtype] if native else torch.float32
+        self.ode_dtype = ODE_DTYPES[ode_dtype] if native else torch.float32
         cfg = model.flow.cfg
         self.model = model
         self.solver = cfg.solver
@@ -106,7 +126,10 @@ class FastSampler:
         self._w_tau = first.weight[:, self.m : self.m + p]  # (H, p)
         self._w_time = first.weight[:, self.m + p :]  # (H, 1 + 2F)
         self._freqs = v.freqs
-        self._dec_layers = _linear_layers(model.manifold.decoder)
+        self._dec_layers: list = _linear_layers(model.manifold.decoder)
+        if self.ode_dtype != torch.float32:  # the velocity net's products in bfloat16, weights packed once
+            self._w_z_packed = PackedLinear(first.weight[:, : self.m], None, self.ode_dtype)
+            self._v_tail_packed = [PackedLinear.from_linear(layer, self.ode_dtype) for layer in self._v_layers[1:]]
         self.coords = model.manifold.coords
         if self.coords.space == "SE3":
             w = self.coords._weights()
@@ -128,7 +151,8 @@ class FastSampler:
             return torch.from_numpy(cached)
         encoder.warn_long([text])  # as TextEncoder.encode does: once per text, if the model truncates it
         if self._st is None:
-            self._st = encoder.model if self.text_dtype == torch.float32 else reduced_precision_copy(encoder.model, self.text_dtype)
+            self._st = (encoder.model if self.text_dtype == torch.float32
+                        else reduced_precision_copy(encoder.model, self.text_dtype, packed=True))
         st = self._st
         with torch.inference_mode():
             features = st.preprocess([text]) if hasattr(st, "preprocess") else st.tokenize([text])
@@ -152,6 +176,14 @@ class FastSampler:
         with torch.inference_mode():
             if self.solver not in FIXED_STEP_SOLVERS:  # adaptive: the model's own integrator
                 z = self.model.flow.sample(tau.expand(z0.shape[0], -1), z0)
+            elif self.ode_dtype != torch.float32:
+                bias, grid = self._biases(tau).to(self.ode_dtype), 2 * self.steps
+                w_z, tail = self._w_z_packed, self._v_tail_packed
+
+                def v(x: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+                    return _mlp_tail(w_z(x) + bias[round(float(s) * grid)], tail).float()
+
+                z = ODESolver(v).sample(self.model.flow.path.sigma0 * z0, method=self.solver, steps=self.steps)
             else:
                 bias, tail, w_z, grid = self._biases(tau), self._v_layers[1:], self._w_z, 2 * self.steps
 
@@ -173,9 +205,11 @@ class FastSampler:
             local = flat.reshape(z.shape[0], coords.T, 6) * self._inv_w
             E = _so3_exp_planes(*local[..., :3].movedim(-1, 0).contiguous())  # (3, 3, N, T)
             R = torch.einsum("tij,jknt->ntik", coords.ref_rot, E)  # R_ref(t) exp(w): 4x stacked matmuls' speed
-            top = torch.cat([R, (local[..., 3:] + coords.ref_pos)[..., None]], dim=-1)  # (N, T, 3, 4)
-            bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=z.dtype).expand(*top.shape[:2], 1, 4)
-            return torch.cat([top, bottom], dim=-2)
+            poses = torch.zeros(z.shape[0], coords.T, 4, 4, dtype=z.dtype)  # filled in place: no concatenations
+            poses[..., :3, :3] = R
+            torch.add(local[..., 3:], coords.ref_pos, out=poses[..., :3, 3])
+            poses[..., 3, 3] = 1.0
+            return poses
 
     # ---- all of it ---------------------------------------------------------------------------
     def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:

@@ -98,6 +98,13 @@ def sampling_settings(params: Any) -> tuple[int, float]:
     return -(-chunk // NOISE_BLOCK) * NOISE_BLOCK, float(fraction)
 
 
+def fast_sampling_settings(params: Any) -> dict[str, str]:
+    """``sampling.text_dtype`` and ``sampling.ode_dtype`` (float32 when absent) for
+    :class:`mmfp.methods.fast_sampling.FastSampler`, which checks their values."""
+    raw = params.get("sampling", {}) or {}
+    return {key: str(raw.get(key, "float32")) for key in ("text_dtype", "ode_dtype")}
+
+
 def chunk_sizes(n: int, chunk: int) -> list[int]:
     """Sizes of the chunks of ``n`` samples: ``chunk`` each, the remainder last (merged into the chunk before it
     when under 16 samples, so that every chunk of noise is drawn as one call would draw it)."""
@@ -221,8 +228,7 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     data = tasks.load(tasks.check_task_name(task, params), params)
     model, rid = load_model(params, task, method, run_id, checkpoint, data=data)
     chunk = check_request(model, n, chunk, fraction, npz, memory)
-    text_dtype = str(params.get("sampling", {}).get("text_dtype", "float32"))
-    sampler = FastSampler(model, text_dtype) if isinstance(model, MMFP) else model  # fewer ops (see the module)
+    sampler = FastSampler(model, **fast_sampling_settings(params)) if isinstance(model, MMFP) else model  # fewer ops
     gen = torch.Generator().manual_seed(seed)
     sizes = chunk_sizes(n, chunk)
     shape = (n, int(model.spec.T), *model.spec.q_shape)

@@ -60,3 +60,24 @@ def test_bfloat16_text_path_is_close_to_float32(tiny, encoder):
     assert encoder.model[0].auto_model.embeddings.word_embeddings.weight.dtype == torch.float32  # shared model untouched
     with pytest.raises(Exception, match="text_dtype"):
         FastSampler(model, "float8")
+
+
+def test_bfloat16_ode_path_stays_close_to_float32(tiny, encoder):
+    """The velocity net in bfloat16 moves the ODE's endpoint far less than the samples' own spread; the decoder and
+    the text vector are untouched by it (same text vector, float32 samples)."""
+    data = tasks.load("toy2d", tiny)
+    model = fit_method(tiny, "mmfp", data, encoder, seed=0, manifold=fit_manifold(tiny, data, seed=0, progress=False),
+                       progress=False)
+    text = data.texts[0].text
+    exact = FastSampler(model).sample([text], 64, torch.Generator().manual_seed(1))[0]
+    low_sampler = FastSampler(model, "float32", "bfloat16")
+    low = low_sampler.sample([text], 64, torch.Generator().manual_seed(1))[0]
+    assert low.dtype == torch.float32 and low.shape == exact.shape
+    spread = exact.std(dim=0).mean()
+    assert (low - exact).abs().mean() < 0.05 * spread
+    from mmfp.core.packed import bf16_matmul_supported
+
+    if bf16_matmul_supported():
+        assert not torch.equal(low, exact)  # it did run in bfloat16
+    with pytest.raises(Exception, match="ode_dtype"):
+        FastSampler(model, "float32", "float16")

@@ -67,13 +67,13 @@ def test_invalid_motions_are_drawn_again(world, capsys, tmp_path, monkeypatch):
     monkeypatch.setattr(Toy2DTask, "valid_motions", valid)
     out = tmp_path / "s.npz"
     rc, stdout, err = run_cli(capsys, *argv(world, 16, "--out", out, "--set", "sampling.max_redraws=3",
-                                            "--set", "sampling.text_dtype=float32"))
+                                            "--set", "sampling.text_dtype=float32", "--set", "sampling.ode_dtype=float32"))
     assert rc == 0, err
     assert "5 invalid motion(s) were drawn again" in stdout and int(np.load(out)["redrawn"]) == 5
     assert calls == [16, 16]
     ref = tmp_path / "ref.npz"
     rc, _, err = run_cli(capsys, *argv(world, 16, "--out", ref, "--set", "sampling.max_redraws=0",
-                                       "--set", "sampling.text_dtype=float32"))
+                                       "--set", "sampling.text_dtype=float32", "--set", "sampling.ode_dtype=float32"))
     a, b = np.load(out)["trajectories"], np.load(ref)["trajectories"]
     assert np.array_equal(a[5:], b[5:]) and not np.array_equal(a[:5], b[:5])
 

@@ -94,13 +94,15 @@ def test_chunked_equals_one_call(world, capsys, tmp_path):
 
     n, seed = 100, 3
     one = tmp_path / "one.npz"
-    rc, out, err = run_cli(capsys, *sample_argv(world, n, "--seed", seed, "--out", one, "--set", "sampling.text_dtype=float32"))
+    rc, out, err = run_cli(capsys, *sample_argv(world, n, "--seed", seed, "--out", one, "--set", "sampling.text_dtype=float32",
+                                                "--set", "sampling.ode_dtype=float32"))
     assert rc == 0, err
     assert f"wrote {one} (({n}, 201, 2))" in out
     for chunk in (16, 32, 48):
         part = tmp_path / f"chunk{chunk}.npz"
         rc, out, err = run_cli(capsys, *sample_argv(world, n, "--seed", seed, "--out", part, "--set",
-                                                 f"sampling.chunk_size={chunk}", "--set", "sampling.text_dtype=float32"))
+                                                 f"sampling.chunk_size={chunk}", "--set", "sampling.text_dtype=float32",
+                                                 "--set", "sampling.ode_dtype=float32"))
         assert rc == 0, err
         assert np.array_equal(np.load(part)["trajectories"], np.load(one)["trajectories"]), chunk
     assert sorted(p.name for p in tmp_path.iterdir()) == ["chunk16.npz", "chunk32.npz", "chunk48.npz", "one.npz"]
@@ -114,7 +116,7 @@ def test_chunked_equals_one_call(world, capsys, tmp_path):
     torch.testing.assert_close(x, ref, rtol=1e-4, atol=1e-5)
     # in-memory (no --out): every sample is held, in chunks too
     params = dict(world["params"])
-    params["sampling"] = {**params["sampling"], "chunk_size": 32, "text_dtype": "float32"}
+    params["sampling"] = {**params["sampling"], "chunk_size": 32, "text_dtype": "float32", "ode_dtype": "float32"}
     s = sample_text(params, "toy2d", "mmfp", TEXT, n, seed, checkpoint=Path(world["model"]))
     assert s.shape == (n, 201, 2) and torch.equal(s.trajectories, x)
     z = np.load(one)
