@@ -14,3 +14,9 @@ overrides:
   - 512
   - 512
   - 512
+# kept on record, not applied (docs/tuning.md, docs/benchmarks.md)
+not_applied:
+  methods.mmfp.waving.velocity_hidden: >-
+    width barely matters in this study (fANOVA importance 0.04; median objective 0.90 at 256 and 512 wide);
+    at the full budget, 3 seeds, 256 wide gives seen both-accuracy 98.0 vs 98.3 %, held-out paraphrases
+    79.3 vs 74.6 %, jerk 1.27e-4 vs 1.20e-4, for a third of the velocity net's arithmetic per ODE step

@@ -113,14 +113,23 @@ def tuned_files(root: Path) -> list[Path]:
 
 
 def tuned_overrides(path: Path, root: Path) -> dict[str, Any]:
-    """The ``overrides`` of a best-trial record (``studies/best/NAME.yaml`` copied by ``--apply``)."""
+    """The ``overrides`` of a best-trial record (``studies/best/NAME.yaml`` copied by ``--apply``), less the keys its
+    optional ``not_applied:`` mapping lists (key -> the reason, kept in the record so the trial stays on file)."""
     name = display(path, root)
     record = read_mapping(path, name)
     values = record.get("overrides")
     if not isinstance(values, dict):
         raise MMFPError(f"{name}: a tuned file is a study's best-trial record with an `overrides:` mapping of "
                         f"dotted params keys (as `mmfp study best NAME` writes); it has none")
-    return values
+    skipped = record.get("not_applied") or {}
+    if not isinstance(skipped, dict) or not all(isinstance(v, str) and v.strip() for v in skipped.values()):
+        raise MMFPError(f"{name}: `not_applied:` must map override keys to the reason each is not applied "
+                        "(e.g. `not_applied: {methods.mmfp.waving.velocity_hidden: \"...\"}`)")
+    unknown = sorted(set(skipped) - set(values))
+    if unknown:
+        raise MMFPError(f"{name}: `not_applied:` lists {', '.join(unknown)}, which `overrides:` does not have; "
+                        "name keys of `overrides:` only")
+    return {key: value for key, value in values.items() if key not in skipped}
 
 
 def profile_name(tree: Mapping[str, Any], from_set: Any = _UNSET) -> str:

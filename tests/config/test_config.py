@@ -63,6 +63,20 @@ def test_layers_apply_in_order_params_tuned_sorted_profile_set(tmp_path):
     assert (tmp_path / "params.yaml").read_text() == yaml.safe_dump(BASE, sort_keys=False)  # never written
 
 
+def test_tuned_record_keys_listed_as_not_applied_are_skipped(tmp_path):
+    record = _record({"methods.flow.waving.lr": 2e-3, "methods.flow.waving.width": 512})
+    record["not_applied"] = {"methods.flow.waving.width": "width does not matter; 256 is three times cheaper"}
+    p = load_params(_project(tmp_path, tuned={"a-study": record}))
+    assert get_value(p, "methods.flow.waving.lr") == 2e-3
+    assert "width" not in p["methods"]["flow"].get("waving", {})
+    for bad, message in (({"methods.flow.waving.steps": "x"}, "does not have"),
+                         ({"methods.flow.waving.width": ""}, "reason"), (["methods.flow.waving.width"], "reason")):
+        record["not_applied"] = bad
+        path = _project(tmp_path, tuned={"a-study": record})
+        with pytest.raises(MMFPError, match=message):
+            load_params(path)
+
+
 def test_params_is_a_plain_tree_with_root_and_layers(tmp_path):
     p = load_params(_project(tmp_path))
     assert not [k for k in p if k.startswith("_")]
@@ -167,9 +181,11 @@ def test_repository_tuned_layers_are_the_applied_studies(params):
     assert [f.name for f in params.layers] == ["params.yaml"] + sorted(f"{s}.yaml" for s in applied)
     for name in applied:
         record = yaml.safe_load((tuned / f"{name}.yaml").read_text())
+        skipped = record.pop("not_applied", {})  # keys kept on record but not applied, each with its reason
         assert record == yaml.safe_load((REPO_ROOT / "studies" / "best" / f"{name}.yaml").read_text())
         for key, value in record["overrides"].items():
-            assert get_value(params, key) == value, key
+            assert (get_value(params, key) == value) != (key in skipped), key
+    assert merged_section(params, "methods", "mmfp", "waving")["velocity_hidden"] == [256, 256, 256]
     assert merged_section(params, "manifold", None, "pouring")["latent_dim"] == 6
     assert merged_section(params, "methods", "mmfp", "waving")["steps"] == 24000  # hand-set, in params.yaml
 
