@@ -64,10 +64,15 @@ def fast_parts(sampler, model, text: str, g: torch.Generator) -> Parts:
     return t1 - t0, t2 - t1, t3 - t2
 
 
-def median_parts(fn: Callable[[str, torch.Generator], Parts], label: str, repeats: int) -> tuple[float, float, float, float]:
+def new_sentence(path: int, k: int) -> str:
+    """The k-th new sentence of path number ``path``: distinct across paths (no path finds another's vector in a
+    cache), of about one length (13-14 tokens), like a short request."""
+    return f"please move the way i like best, take number {1000 * (path + 1) + k}"
+
+
+def median_parts(fn: Callable[[str, torch.Generator], Parts], path: int, repeats: int) -> tuple[float, float, float, float]:
     """Median ms of (text, ODE, decode, total) over ``repeats`` distinct new sentences."""
-    rows = [fn(f"please do the task number {k} the way you like ({label})", torch.Generator().manual_seed(k))
-            for k in range(repeats)]
+    rows = [fn(new_sentence(path, k), torch.Generator().manual_seed(k)) for k in range(repeats)]
     text, ode, dec = (1000 * statistics.median(col) for col in zip(*rows))
     return text, ode, dec, 1000 * statistics.median(sum(r) for r in rows)
 
@@ -76,7 +81,7 @@ def authors_ms(model, repeats: int) -> float:
     times = []
     for k in range(repeats):
         t0 = time.perf_counter()
-        authors_sample(model, f"pour the task number {k} as you like (authors)", N, torch.Generator().manual_seed(k))
+        authors_sample(model, new_sentence(9, k), N, torch.Generator().manual_seed(k))
         times.append(time.perf_counter() - t0)
     return 1000 * statistics.median(times)
 
@@ -123,7 +128,7 @@ def main(argv: list[str] | None = None) -> Path:
         for label, sampler in (("fast, float32", FastSampler(model)), (default_label, FastSampler(model, **settings))):
             sampler.sample(["warm up the fast path"], N)
             paths[label] = lambda text, g, s=sampler: fast_parts(s, model, text, g)
-        measured = {label: median_parts(fn, label, args.repeats) for label, fn in paths.items()}
+        measured = {label: median_parts(fn, i, args.repeats) for i, (label, fn) in enumerate(paths.items())}
         theirs = authors_ms(model, args.authors_repeats)
         ours = measured[default_label][3]
         for label, (text_ms, ode_ms, dec_ms, total) in measured.items():
