@@ -5,7 +5,8 @@
 - :func:`sample_pairs`: a minibatch of (demo, text) training pairs.
 - :func:`fit_gmm` / :func:`sample_gmm`: a small, seeded EM for a full-covariance Gaussian mixture
   (MMP's latent prior), in torch so that its parameters can live in buffers.
-- :func:`pairwise_scale`: half the mean pairwise protocol d^2 among demos (a data-variance unit).
+- :func:`pairwise_scale`: half the mean pairwise protocol d^2 among demos (a data-variance unit); every pair up to
+  ``PAIRWISE_EXACT_MAX_PAIRS`` pairs, above that an O(N) closed form (R^n) or a seeded subsample (SE(3) rotations).
 """
 
 from __future__ import annotations
@@ -16,7 +17,13 @@ from typing import Sequence
 import torch
 from torch import nn
 
-from mmfp.core.geometry import trajectory_distance_sq
+from mmfp.core.geometry import (
+    ROTATION_WEIGHT,
+    pose_entries,
+    relative_rotation_angle_sq_entries,
+    stack_vector,
+    trajectory_distance_sq,
+)
 from mmfp.core.nets import mlp
 
 
@@ -38,15 +45,59 @@ def sample_pairs(pairs: torch.Tensor, batch_size: int, generator: torch.Generato
     return pairs[pick, 0], pairs[pick, 1]
 
 
+PAIRWISE_EXACT_MAX_PAIRS = 20_000  # pairwise_scale: every pair up to this many (N <= 200), else O(N) / subsampled
+PAIRWISE_SAMPLE_SEED = 0  # its generator for the subsample of pairs (SE(3) rotations above the threshold)
+_PAIR_CHUNK = 256  # pairs per batched distance evaluation
+
+
+def _mean_pairwise_sq_closed_form(a: torch.Tensor) -> torch.Tensor:
+    """mean over pairs i < j of mean_t |a_i,t - a_j,t|^2 for a (N, T, k), N >= 2, exactly in O(N):
+    sum_{i<j} |a_i - a_j|^2 = N sum_i |a_i - mean|^2, so the mean over the N (N - 1) / 2 pairs is
+    2 / (N - 1) sum_i |a_i - mean|^2 (float64 accumulation)."""
+    a = a.double()
+    dev = a - a.mean(0)
+    return 2.0 * (dev**2).sum(-1).mean(-1).sum() / (a.shape[0] - 1)
+
+
+def _sampled_pairs(n: int, count: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``count`` pairs (i, j), i != j, uniform over the n (n - 1) / 2 unordered pairs, from a generator seeded with
+    ``seed`` (the global random state is left alone)."""
+    gen = torch.Generator().manual_seed(seed)
+    i = torch.randint(0, n, (count,), generator=gen)
+    j = torch.randint(0, n - 1, (count,), generator=gen)
+    return i, j + (j >= i).long()
+
+
 @torch.no_grad()
-def pairwise_scale(x: torch.Tensor, space: str) -> torch.Tensor:
-    """Half the mean pairwise d^2 among trajectories x (N, T, *Q) (the total variance for R^n)."""
+def pairwise_scale(x: torch.Tensor, space: str, max_pairs: int = PAIRWISE_EXACT_MAX_PAIRS) -> torch.Tensor:
+    """Half the mean pairwise d^2 among trajectories x (N, T, *Q) (the total variance for R^n).
+
+    Up to ``max_pairs`` pairs (N (N - 1) / 2 <= max_pairs): the mean over every pair i < j. Above (the all-pairs
+    cost grows as N^2): R^n by the identity of :func:`_mean_pairwise_sq_closed_form` (exact, O(N)); SE(3) the
+    position part the same way and the rotation part 20 |log(R_i^T R_j)|^2 averaged over ``max_pairs`` pairs drawn
+    uniformly with a generator seeded with ``PAIRWISE_SAMPLE_SEED`` (an unbiased estimate, deterministic; with
+    20,000 pairs within a few 0.1 % of the all-pairs value on pouring-like data)."""
     n = x.shape[0]
-    i, j = torch.triu_indices(n, n, offset=1)
-    if i.numel() == 0:
+    n_pairs = n * (n - 1) // 2
+    if n_pairs == 0:
         return torch.ones(())
-    d2 = torch.cat([trajectory_distance_sq(x[i[k:k + 64]], x[j[k:k + 64]], space) for k in range(0, i.numel(), 64)])
-    return (d2.mean() / 2).clamp_min(1e-8)
+    if n_pairs <= max_pairs:
+        i, j = torch.triu_indices(n, n, offset=1)
+        d2 = torch.cat([trajectory_distance_sq(x[i[k:k + 64]], x[j[k:k + 64]], space) for k in range(0, i.numel(), 64)])
+        return (d2.mean() / 2).clamp_min(1e-8)
+    if space != "SE3":
+        mean_d2 = _mean_pairwise_sq_closed_form(x)
+    else:
+        count = max(max_pairs, 1)
+        i, j = _sampled_pairs(n, count, PAIRWISE_SAMPLE_SEED)
+        R, p = pose_entries(x)  # each (N, T), read once
+        rot = 0.0
+        for k in range(0, count, _PAIR_CHUNK):
+            a, b = i[k:k + _PAIR_CHUNK], j[k:k + _PAIR_CHUNK]
+            angle = relative_rotation_angle_sq_entries(tuple(e[a] for e in R), tuple(e[b] for e in R))
+            rot += float(angle.double().mean(-1).sum())
+        mean_d2 = ROTATION_WEIGHT * rot / count + _mean_pairwise_sq_closed_form(stack_vector(p))
+    return (torch.as_tensor(mean_d2, dtype=x.dtype) / 2).clamp_min(1e-8)
 
 
 def gaussian_kl(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:

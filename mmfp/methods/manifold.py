@@ -5,6 +5,10 @@ Loss (per batch of demonstrations x_i):
 with E(f)(z) = sum_t |f^{t+1}(z) - f^t(z)|^2 taken at extrapolated mix-ups
 z = a g(x_i) + (1 - a) g(x_j), a ~ U[a_low, a_high]. d^2 and E use the protocol metric
 (SE(3): 20 |log(R^T R')|^2 + |p - p'|^2 per step; R^n: squared error).
+
+Per step the demonstrations' coordinates are reused (``TrajectoryCoordinates.cached_data``), the codes and the
+mix-ups are decoded in one pass, and d^2 and E are taken on the decoder's flat output without assembling poses
+(``TrajectoryCoordinates.flat_distance_sq`` / ``flat_smoothness_energy``): the same loss up to float rounding.
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ from typing import Any
 
 import torch
 
-from mmfp.core.geometry import smoothness_energy, trajectory_distance_sq
 from mmfp.methods.base import LossModule, MethodConfig, TaskSpec
 from mmfp.core.nets import mlp
 from mmfp.core.representation import TrajectoryCoordinates
@@ -79,17 +82,21 @@ class MotionManifold(LossModule):
         cfg: ManifoldConfig = self.config
         gen = batch.get("generator")
         x = batch["x"]
-        flat = self.coords.to_flat(x)
+        # the demonstrations' coordinates do not depend on the parameters: computed once per data tensor
+        data = self.coords.coordinate_data(x) if x.requires_grad else self.coords.cached_data(x)
+        flat = data.flat
         if cfg.input_noise > 0 and self.training:
             flat = flat + cfg.input_noise * torch.randn(flat.shape, generator=gen)
         z = self.encoder(flat)
-        recon = trajectory_distance_sq(self.coords.from_flat(self.decoder(z)), x, self.spec.space).mean()
         latent_norm = (z**2).sum(-1).mean()
         n = x.shape[0]
         i = torch.randint(0, n, (cfg.n_mixup,), generator=gen)
         j = torch.randint(0, n, (cfg.n_mixup,), generator=gen)
         a = cfg.mixup_low + (cfg.mixup_high - cfg.mixup_low) * torch.rand(cfg.n_mixup, 1, generator=gen)
         z_mix = a * z[i] + (1 - a) * z[j]
-        energy = smoothness_energy(self.decode(z_mix), self.spec.space).mean()
+        # one decoder pass for the codes and the mix-ups (one set of weight-gradient products, none to accumulate)
+        v, v_mix = self.decoder(torch.cat([z, z_mix])).split([n, cfg.n_mixup])
+        recon = self.coords.flat_distance_sq(v, data).mean()
+        energy = self.coords.flat_smoothness_energy(v_mix).mean()
         loss = recon + cfg.eta * latent_norm + cfg.delta * energy
         return loss, {"recon": recon.detach(), "latent_norm": latent_norm.detach(), "energy": energy.detach()}
