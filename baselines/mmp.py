@@ -11,6 +11,10 @@
   by EM to the demos' codes g(x_i); its weights/means/covariances are buffers, so checkpoints are
   self-contained. The prior is shared by all texts.
 Sampling: z ~ GMM, decode with the text's tau.
+
+Per step the demonstrations' coordinates are reused (``TrajectoryCoordinates.cached_data``), the pairs and the
+mix-ups are decoded in one pass, and d^2 and E are taken on the decoder's flat output without assembling poses
+(``TrajectoryCoordinates.flat_distance_sq`` / ``flat_smoothness_energy``): the same loss up to float rounding.
 """
 
 from __future__ import annotations
@@ -22,7 +26,6 @@ import torch
 
 from mmfp.methods.conditional_decoder import ConditionalDecoder, fit_gmm, sample_gmm, sample_pairs
 from mmfp.errors import MMFPError
-from mmfp.core.geometry import smoothness_energy, trajectory_distance_sq
 from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
 from mmfp.methods.text_conditioning import TextEmbedding
 from mmfp.core.nets import mlp
@@ -96,18 +99,23 @@ class MMP(MotionMethod):
         cfg: MMPConfig = self.config
         gen = batch.get("generator")
         x = batch["x"]
-        z_all = self.encode(x)
-        demo, text = sample_pairs(batch["pairs"], cfg.batch_size, gen)
-        tau_all = self.h(batch["text_vecs"])
-        recon = trajectory_distance_sq(self.decode_with(z_all[demo], tau_all[text]), x[demo], self.spec.space).mean()
+        # the demonstrations' coordinates do not depend on the parameters: computed once per data tensor
+        data = self.coords.coordinate_data(x) if x.requires_grad else self.coords.cached_data(x)
+        z_all = self.encoder(data.flat)  # (N, m)
+        demo, text = sample_pairs(batch["pairs"], cfg.batch_size, gen)  # (B,), (B,)
+        tau_all = self.h(batch["text_vecs"])  # (n_texts, p)
         latent_norm = (z_all**2).sum(-1).mean()
         n = x.shape[0]
         i = torch.randint(0, n, (cfg.n_mixup,), generator=gen)
         j = torch.randint(0, n, (cfg.n_mixup,), generator=gen)
         a = cfg.mixup_low + (cfg.mixup_high - cfg.mixup_low) * torch.rand(cfg.n_mixup, 1, generator=gen)
-        z_mix = a * z_all[i] + (1 - a) * z_all[j]
+        z_mix = a * z_all[i] + (1 - a) * z_all[j]  # (n_mixup, m)
         _, mix_text = sample_pairs(batch["pairs"], cfg.n_mixup, gen)
-        energy = smoothness_energy(self.decode_with(z_mix, tau_all[mix_text]), self.spec.space).mean()
+        # one decoder pass for the pairs and the mix-ups: (B + n_mixup, D), split
+        v, v_mix = self.decoder(torch.cat([z_all[demo], z_mix]), tau_all[torch.cat([text, mix_text])]).split(
+            [demo.shape[0], cfg.n_mixup])
+        recon = self.coords.flat_distance_sq(v, data.index(demo)).mean()
+        energy = self.coords.flat_smoothness_energy(v_mix).mean()
         loss = recon + cfg.eta * latent_norm + cfg.delta * energy
         return loss, {"recon": recon.detach(), "latent_norm": latent_norm.detach(), "energy": energy.detach()}
 

@@ -12,6 +12,10 @@ Loss over a minibatch of (demo, text) pairs (the negative beta-ELBO):
 with d^2 the protocol metric and s = half the mean pairwise d^2 among the demos (a fixed buffer),
 so that ``beta`` is unit-free (a Gaussian likelihood with variance ~ the data's). Sampling: z ~ N(0, I),
 decode with the text's tau.
+
+Per step the demonstrations' coordinates are reused (``TrajectoryCoordinates.cached_data``) and d^2 is taken on
+the decoder's flat output without assembling poses (``TrajectoryCoordinates.flat_distance_sq``): the same loss
+up to float rounding.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ import torch
 
 from mmfp.methods.conditional_decoder import ConditionalDecoder, gaussian_kl, pairwise_scale, sample_pairs
 from mmfp.errors import MMFPError
-from mmfp.core.geometry import trajectory_distance_sq
 from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
 from mmfp.methods.text_conditioning import TextEmbedding
 from mmfp.core.nets import mlp
@@ -71,8 +74,11 @@ class TCVAE(MotionMethod):
     # ---- model pieces ------------------------------------------------------------------------
     def posterior(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """q(z | x): (N, T, *Q) -> mu (N, m), logvar (N, m)."""
-        out = self.encoder(self.coords.to_flat(x))
-        mu, logvar = out.chunk(2, dim=-1)
+        return self._posterior_flat(self.coords.to_flat(x))
+
+    def _posterior_flat(self, flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """q(z | x) from the flat coordinates (N, D) of x -> mu (N, m), logvar (N, m)."""
+        mu, logvar = self.encoder(flat).chunk(2, dim=-1)
         return mu, logvar.clamp(-12.0, 6.0)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
@@ -87,12 +93,14 @@ class TCVAE(MotionMethod):
         cfg: TCVAEConfig = self.config
         gen = batch.get("generator")
         x = batch["x"]
-        mu_all, logvar_all = self.posterior(x)  # each demo once, then index the pairs
+        # the demonstrations' coordinates do not depend on the parameters: computed once per data tensor
+        data = self.coords.coordinate_data(x) if x.requires_grad else self.coords.cached_data(x)
+        mu_all, logvar_all = self._posterior_flat(data.flat)  # each demo once, then index the pairs
         demo, text = sample_pairs(batch["pairs"], cfg.batch_size, gen)
         mu, logvar = mu_all[demo], logvar_all[demo]
         z = mu + torch.exp(0.5 * logvar) * torch.randn(mu.shape, generator=gen)
         tau = self.h(batch["text_vecs"][text])
-        recon = trajectory_distance_sq(self.decode_with(z, tau), x[demo], self.spec.space).mean() / self.recon_scale
+        recon = self.coords.flat_distance_sq(self.decoder(z, tau), data.index(demo)).mean() / self.recon_scale
         kl = gaussian_kl(mu, logvar).mean()
         loss = recon + cfg.beta * kl
         return loss, {"recon": recon.detach(), "kl": kl.detach()}

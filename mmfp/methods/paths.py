@@ -17,7 +17,17 @@ from typing import Protocol
 
 import torch
 
-from mmfp.core.geometry import so3_exp, so3_log
+from mmfp.core.geometry import (
+    matrix_entries,
+    mm_entries,
+    mm_tn_entries,
+    pose_entries,
+    poses_from_entries,
+    so3_exp_entries,
+    so3_log_entries,
+    stack_vector,
+    vector_entries,
+)
 from mmfp.errors import MMFPError
 
 
@@ -163,13 +173,11 @@ class CondOTProbPath(AffineProbPath):
 
 
 # ---- SE(3) -------------------------------------------------------------------------------------
+# Element-wise on the entries of the rotations and positions (:mod:`mmfp.core.geometry`): no batched 3x3 products
+# and no zero-filled poses.
 def poses(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     """Rotations (..., 3, 3) and positions (..., 3) -> homogeneous (..., 4, 4)."""
-    out = torch.zeros(*R.shape[:-2], 4, 4, dtype=R.dtype, device=R.device)
-    out[..., :3, :3] = R
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
-    return out
+    return poses_from_entries(matrix_entries(R), vector_entries(p))
 
 
 class GeodesicSE3Path:
@@ -181,24 +189,31 @@ class GeodesicSE3Path:
 
     def sample(self, x_0: torch.Tensor, x_1: torch.Tensor, s: torch.Tensor) -> PathSample:
         """x_0, x_1 (..., 4, 4), s broadcastable to (...) -> x_s (..., 4, 4), dx_s (..., 6)."""
-        R0, p0, R1, p1 = x_0[..., :3, :3], x_0[..., :3, 3], x_1[..., :3, :3], x_1[..., :3, 3]
-        omega = so3_log(R0.transpose(-1, -2) @ R1)
-        v = p1 - p0
-        s = torch.as_tensor(s, dtype=p0.dtype).unsqueeze(-1)
-        R_s = R0 @ so3_exp(s * omega)
-        p_s = p0 + s * v
-        return PathSample(poses(R_s, p_s), torch.cat([omega.expand_as(p_s), v.expand_as(p_s)], -1))
+        (R0, p0), (R1, p1) = pose_entries(x_0), pose_entries(x_1)  # 9 and 3 entries, each (...)
+        omega = so3_log_entries(mm_tn_entries(R0, R1))
+        v = tuple(b - a for a, b in zip(p0, p1))
+        s = torch.as_tensor(s, dtype=p0[0].dtype)
+        R_s = mm_entries(R0, so3_exp_entries(*(s * w for w in omega)))
+        p_s = tuple(a + s * d for a, d in zip(p0, v))
+        # the tangent broadcast to the shape of x_s (stack_vector broadcasts its entries)
+        shape = torch.broadcast_shapes(*(e.shape for e in (*R_s, *p_s)))
+        dx_s = stack_vector(tuple(e.expand(shape) for e in (*omega, *v)))
+        return PathSample(poses_from_entries(R_s, p_s), dx_s)
 
     def velocity_from_x1(self, x_s: torch.Tensor, x1_hat: torch.Tensor, s: torch.Tensor,
                          min_remaining: float = 0.0) -> torch.Tensor:
         """The geodesic velocity towards x1_hat over the remaining time: log_{x_s}(x1_hat) / max(1 - s, min_remaining).
         x_s, x1_hat (..., 4, 4), s a scalar -> (..., 6)."""
-        R, p = x_s[..., :3, :3], x_s[..., :3, 3]
-        remaining = (1.0 - torch.as_tensor(s, dtype=p.dtype)).clamp_min(min_remaining)
-        omega = so3_log(R.transpose(-1, -2) @ x1_hat[..., :3, :3]) / remaining
-        return torch.cat([omega, (x1_hat[..., :3, 3] - p) / remaining], -1)
+        (R, p), (R1, p1) = pose_entries(x_s), pose_entries(x1_hat)
+        remaining = (1.0 - torch.as_tensor(s, dtype=p[0].dtype)).clamp_min(min_remaining)
+        omega = so3_log_entries(mm_tn_entries(R, R1))
+        return stack_vector((*omega, *(b - a for a, b in zip(p, p1)))) / remaining
 
     @staticmethod
     def step(x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
-        """One explicit step along the body-frame velocity u = [omega, v] (..., 6): (R exp(h omega), p + h v)."""
-        return poses(x[..., :3, :3] @ so3_exp(h * u[..., :3]), x[..., :3, 3] + h * u[..., 3:])
+        """One explicit step along the body-frame velocity u = [omega, v] (..., 6): (R exp(h omega), p + h v);
+        x (..., 4, 4) -> (..., 4, 4)."""
+        R, p = pose_entries(x)
+        w = vector_entries(u)  # 6 components, each (...)
+        R_new = mm_entries(R, so3_exp_entries(h * w[0], h * w[1], h * w[2]))
+        return poses_from_entries(R_new, tuple(pi + h * vi for pi, vi in zip(p, w[3:])))
