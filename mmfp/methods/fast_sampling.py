@@ -6,7 +6,7 @@ use. Drawing 100 trajectories for one new sentence is dominated by fixed per-op 
 batching, sorting and conversions around the same forward pass), (2) folds the text- and time-dependent
 part of the velocity net's first layer into one bias per ODE stage, precomputed once per text (the solver's
 stage times are fixed), and (3) decodes SE(3) poses with a closed-form Rodrigues formula applied elementwise
-instead of stacked 3 x 3 matrix products. ``tests/test_fast_sampling.py`` checks it against ``MMFP.sample``
+instead of stacked 3 x 3 matrix products. ``tests/methods/test_fast_sampling.py`` checks it against ``MMFP.sample``
 (same generator seed, same numbers to float tolerance).
 
 Optionally (``sampling`` in params.yaml; the defaults of ``mmfp sample``), parts run on the CPU's bfloat16 matrix
@@ -30,7 +30,6 @@ from typing import Sequence
 
 import torch
 from torch import nn
-from torch.nn import functional as F
 
 from mmfp.core.packed import PackedLinear, bf16_matmul_supported, fast_elu, pack_linear_layers
 from mmfp.methods.solvers import ODESolver
