@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from mmfp.core import geometry as G
+from se3_reference import ref_poses
 
 F64 = torch.float64
 
@@ -60,14 +61,6 @@ def ref_angle_sq(R: torch.Tensor) -> torch.Tensor:
 def ref_step(X: torch.Tensor, Y: torch.Tensor) -> torch.Tensor:
     rot = ref_angle_sq(X[..., :3, :3].transpose(-1, -2) @ Y[..., :3, :3])
     return G.ROTATION_WEIGHT * rot + ((X[..., :3, 3] - Y[..., :3, 3]) ** 2).sum(-1)
-
-
-def ref_poses(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    out = torch.zeros(*R.shape[:-2], 4, 4, dtype=R.dtype)
-    out[..., :3, :3] = R
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
-    return out
 
 
 # ---- test inputs -----------------------------------------------------------------------------------------------

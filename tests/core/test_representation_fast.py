@@ -9,6 +9,7 @@ import torch
 
 from mmfp.core.geometry import smoothness_energy, so3_exp, so3_log, trajectory_distance_sq
 from mmfp.core.representation import TrajectoryCoordinates
+from se3_reference import ref_from_flat
 
 F64 = torch.float64
 
@@ -20,15 +21,6 @@ def ref_local(c: TrajectoryCoordinates, x: torch.Tensor) -> torch.Tensor:
 
 def ref_to_flat(c: TrajectoryCoordinates, x: torch.Tensor) -> torch.Tensor:
     return (ref_local(c, x) * c._weights() / c.scale).reshape(x.shape[0], -1)
-
-
-def ref_from_flat(c: TrajectoryCoordinates, v: torch.Tensor) -> torch.Tensor:
-    local = v.reshape(v.shape[0], c.T, 6) * c.scale / c._weights()
-    out = torch.zeros(v.shape[0], c.T, 4, 4, dtype=v.dtype)
-    out[..., :3, :3] = c.ref_rot @ so3_exp(local[..., :3])
-    out[..., :3, 3] = local[..., 3:] + c.ref_pos
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def rel(a: torch.Tensor, b: torch.Tensor) -> float:

@@ -14,29 +14,13 @@ from mmfp.methods.base import TaskSpec
 from mmfp.methods.conditional_decoder import gaussian_kl, sample_pairs
 from mmfp.methods.paths import GeodesicSE3Path, PathSample
 from mmfp.core.representation import TrajectoryCoordinates
+from se3_reference import ref_from_flat, ref_poses
 
 TEXT_DIM = 8  # synthetic text vectors: the losses only see them through the text embedding h
 N_TEXTS = 3
 
 
 # ---- the reference (pose-based) formulation -------------------------------------------------------------------
-def ref_poses(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    """Rotations (..., 3, 3), positions (..., 3) -> zero-filled homogeneous poses (..., 4, 4)."""
-    out = torch.zeros(*R.shape[:-2], 4, 4, dtype=R.dtype)
-    out[..., :3, :3] = R
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
-    return out
-
-
-def ref_from_flat(c: TrajectoryCoordinates, v: torch.Tensor) -> torch.Tensor:
-    """from_flat with the matmul formulation (R_t = R_ref_t @ exp(w_t)): (N, D) -> (N, T, *Q)."""
-    if c.space != "SE3":
-        return v.reshape(v.shape[0], c.T, c.step_dim) * c.scale + c.mean
-    local = v.reshape(v.shape[0], c.T, 6) * c.scale / c._weights()
-    return ref_poses(c.ref_rot @ so3_exp(local[..., :3]), local[..., 3:] + c.ref_pos)
-
-
 def ref_mmp_loss(m: MMP, batch: dict) -> torch.Tensor:
     """The MMP loss as first written: to_flat(x) every step, two decoder passes, poses."""
     cfg, gen, x, space = m.config, batch.get("generator"), batch["x"], m.spec.space

@@ -10,19 +10,12 @@ import torch
 from mmfp.core.geometry import smoothness_energy, so3_exp, trajectory_distance_sq
 from mmfp.methods.base import TaskSpec
 from mmfp.methods.manifold import ManifoldConfig, MotionManifold
+from se3_reference import ref_from_flat
 
 
 def ref_decode(m: MotionManifold, z: torch.Tensor) -> torch.Tensor:
     """f(z) with the matmul formulation (R_t = R_ref_t @ exp(w_t))."""
-    c, v = m.coords, m.decoder(z)
-    if c.space != "SE3":
-        return v.reshape(v.shape[0], c.T, c.step_dim) * c.scale + c.mean
-    local = v.reshape(v.shape[0], c.T, 6) * c.scale / c._weights()
-    out = torch.zeros(v.shape[0], c.T, 4, 4, dtype=v.dtype)
-    out[..., :3, :3] = c.ref_rot @ so3_exp(local[..., :3])
-    out[..., :3, 3] = local[..., 3:] + c.ref_pos
-    out[..., 3, 3] = 1.0
-    return out
+    return ref_from_flat(m.coords, m.decoder(z))
 
 
 def ref_loss(m: MotionManifold, batch: dict) -> torch.Tensor:
