@@ -151,7 +151,9 @@ stages:
       deps:
         - artifacts/resolved/${item}/figures.json
         - artifacts/models/${item}
-      outs:
+      # plots (images), not plain outs: in git (the README shows them) and still in DVC's run-cache, which keeps no
+      # stage with plain uncached outs; `dvc plots show` renders them
+      plots:
         - reports/figures/${item}/comparison.png:
             cache: false
         - reports/figures/${item}/mmfp_latent_and_text.png:

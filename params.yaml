@@ -345,7 +345,11 @@ sampling:
 
 evaluation:
   n_samples: 100
-  seed: 12345
+  seed: 12345             # text k of the protocol samples from a generator seeded with seed + k
+  # samples drawn per sampling call: texts are sampled together, up to this many samples, and scored in one pass
+  # (0: one text per call); the numbers do not depend on it, only speed and memory. DDPM: 2000 samples 7-11 % faster
+  # in calls of 500 than of 100, no faster in one call; RFM caps itself at 100 (memory-bound, slower in big calls)
+  batch_samples: 1000
   classifier:
     n_time: 48
     hidden: [128, 64]

@@ -26,6 +26,7 @@ from typing import Any, Sequence
 
 import torch
 
+from mmfp.core import noise
 from mmfp.methods.trajectory_space import (
     FlatCoordinates,
     FlatDataCache,
@@ -127,6 +128,7 @@ class DDPM(MotionMethod):
     """Text-conditioned DDPM over whole trajectories (flat normalised coordinates)."""
 
     name = "ddpm"
+    per_text_streams = True  # its draws go through mmfp.core.noise
     config_cls = DDPMConfig
 
     def __init__(self, config: DDPMConfig, spec: TaskSpec) -> None:
@@ -165,12 +167,12 @@ class DDPM(MotionMethod):
         return loss, {f"{cfg.prediction}_mse": loss.detach()}
 
     @torch.no_grad()
-    def sample_flat(self, c: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample_flat(self, c: torch.Tensor, generator: noise.Noise = None) -> torch.Tensor:
         """c (B, c_dim) text vectors -> x_0 samples (B, D) in normalised flat coordinates."""
         cfg: DDPMConfig = self.config
         terms = self.terms
         B = c.shape[0]
-        x = torch.randn(B, self.coords.dim, generator=generator)
+        x = noise.randn((B, self.coords.dim), generator)
         for k in reversed(range(cfg.diffusion_steps)):
             t = torch.full((B,), k, dtype=torch.long)
             out = self.eps_net(x, c, self._time(t))
@@ -180,13 +182,13 @@ class DDPM(MotionMethod):
             mean = posterior_mean(x0, x, t, terms)
             if k > 0:
                 var = terms["posterior_var"][k] if cfg.variance == "posterior" else terms["betas"][k]
-                x = mean + var.sqrt() * torch.randn(x.shape, generator=generator)
+                x = mean + var.sqrt() * noise.randn(x.shape, generator)
             else:
                 x = mean
         return x
 
     @torch.no_grad()
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         c = self.text_vectors(texts).repeat_interleave(n, dim=0)
         x = self.coords.from_flat(self.sample_flat(c, generator))
         return x.reshape(len(texts), n, *x.shape[1:])

@@ -14,6 +14,7 @@ from typing import Any, Sequence
 
 import torch
 
+from mmfp.core import noise
 from mmfp.methods.trajectory_space import (
     FlatCoordinates,
     FlatDataCache,
@@ -62,6 +63,7 @@ class FlowMatching(MotionMethod):
     """Text-conditioned flow matching over whole trajectories in R^(T n)."""
 
     name = "fm"
+    per_text_streams = True  # its draws go through mmfp.core.noise
     spaces = ("euclidean",)
     config_cls = FMConfig
 
@@ -101,15 +103,15 @@ class FlowMatching(MotionMethod):
         return self.path.velocity_from_x1(x, out, s, self.config.min_remaining)
 
     @torch.no_grad()
-    def sample_flat(self, c: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample_flat(self, c: torch.Tensor, generator: noise.Noise = None) -> torch.Tensor:
         """c (B, c_dim) -> x_1 (B, D) normalised flat samples."""
         cfg: FMConfig = self.config
-        x0 = torch.randn(c.shape[0], self.coords.dim, generator=generator)
+        x0 = noise.randn((c.shape[0], self.coords.dim), generator)
         return ODESolver(lambda x, s: self._velocity(x, c, s)).sample(x0, method=cfg.solver, steps=cfg.ode_steps,
                                                                       rtol=cfg.rtol, atol=cfg.atol)
 
     @torch.no_grad()
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         c = self.text_vectors(texts).repeat_interleave(n, dim=0)
         x = self.coords.from_flat(self.sample_flat(c, generator))
         return x.reshape(len(texts), n, *x.shape[1:])

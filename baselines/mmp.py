@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import torch
 
+from mmfp.core import noise
 from mmfp.methods.conditional_decoder import ConditionalDecoder, fit_gmm, sample_gmm, sample_pairs
 from mmfp.errors import MMFPError
 from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
@@ -65,6 +66,7 @@ class MMPConfig(MethodConfig):
 
 class MMP(MotionMethod):
     name = "mmp"
+    per_text_streams = True  # its draws go through mmfp.core.noise
     config_cls = MMPConfig
 
     def __init__(self, config: MMPConfig, spec: TaskSpec) -> None:
@@ -144,7 +146,7 @@ class MMP(MotionMethod):
 
     # ---- generation --------------------------------------------------------------------------
     @torch.no_grad()
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         if not bool(self.gmm_fitted):
             raise MMFPError("mmp: the GMM prior is not fitted; train the model (or call fit_prior(x)) first")
         tau = self.text_vectors(texts, self.h).repeat_interleave(n, dim=0)

@@ -27,6 +27,7 @@ from typing import Any, Sequence
 
 import torch
 
+from mmfp.core import noise
 from mmfp.methods.trajectory_space import FlatCoordinates, TextConditionedField, check_net_sizes, pick_pairs
 from mmfp.errors import MMFPError
 from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
@@ -70,6 +71,10 @@ class RiemannianFlowMatching(MotionMethod):
     """Text-conditioned Riemannian flow matching over SE(3)^T trajectories."""
 
     name = "rfm"
+    per_text_streams = True  # its draws go through mmfp.core.noise
+    # the geodesic steps are memory-bound: 2000 pouring samples take 37 s in calls of 100, 46 s in calls of 500 and
+    # 55 s in one call (one thread), so the evaluation samples it one text at a time
+    sample_batch_limit = 100
     spaces = ("SE3",)
     config_cls = RFMConfig
 
@@ -91,9 +96,9 @@ class RiemannianFlowMatching(MotionMethod):
         ([sqrt(20) omega, v] / scale, then / coord_std with ``standardize``)."""
         return self.coords.tangent_factor()
 
-    def base_sample(self, B: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def base_sample(self, B: int, generator: noise.Noise = None) -> torch.Tensor:
         """x_0 (B, T, 4, 4) from the base distribution."""
-        return self.coords.from_flat(self.config.base_std * torch.randn(B, self.coords.dim, generator=generator))
+        return self.coords.from_flat(self.config.base_std * noise.randn((B, self.coords.dim), generator))
 
     def predict_velocity(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         """The tangent [omega_hat, v_hat] (B, T, 6) in data units at poses x (B, T, 4, 4)."""
@@ -120,7 +125,7 @@ class RiemannianFlowMatching(MotionMethod):
         return loss, {"flow_matching": loss.detach()}
 
     @torch.no_grad()
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         cfg: RFMConfig = self.config
         c = self.text_vectors(texts).repeat_interleave(n, dim=0)
         solver = ODESolver(lambda x, s: self.predict_velocity(x, c, s), step=self.path.step)

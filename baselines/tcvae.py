@@ -25,6 +25,7 @@ from typing import Any, Sequence
 
 import torch
 
+from mmfp.core import noise
 from mmfp.methods.conditional_decoder import ConditionalDecoder, gaussian_kl, pairwise_scale, sample_pairs
 from mmfp.errors import MMFPError
 from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
@@ -55,6 +56,7 @@ class TCVAEConfig(MethodConfig):
 
 class TCVAE(MotionMethod):
     name = "tcvae"
+    per_text_streams = True  # its draws go through mmfp.core.noise
     config_cls = TCVAEConfig
 
     def __init__(self, config: TCVAEConfig, spec: TaskSpec) -> None:
@@ -107,8 +109,8 @@ class TCVAE(MotionMethod):
 
     # ---- generation --------------------------------------------------------------------------
     @torch.no_grad()
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         tau = self.text_vectors(texts, self.h).repeat_interleave(n, dim=0)
-        z = torch.randn(len(texts) * n, self.config.latent_dim, generator=generator)
+        z = noise.randn((len(texts) * n, self.config.latent_dim), generator)
         x = self.decode_with(z, tau)
         return x.reshape(len(texts), n, *x.shape[1:])

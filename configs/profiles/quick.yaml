@@ -1,5 +1,5 @@
 # The quick profile: the whole pipeline in minutes, for a smoke run, not for the tables.
-#   dvc exp run $(mmfp quick-profile)     # -S profile=quick (and this file's seeds, which dvc.yaml's matrices read)
+#   mmfp quick-check     # in a workspace of its own (.cache/quick-check): the repository's results are not touched
 # "*" stands for every section at that level: methods."*"."*" is every method's default block and each of its
 # task blocks, so these budgets win over the task blocks of params.yaml and configs/tuned/ (mmfp/config/overrides.py).
 seeds: [0]
@@ -7,7 +7,11 @@ manifold:
   "*": {steps: 300}
 methods:
   "*":
-    "*": {steps: 300}
+    # fewer solver steps: evaluation of the trajectory-space baselines (100 samples x 180 pouring texts through a
+    # 512-wide net per step) is what the quick check spends most on
+    "*": {steps: 300, ode_steps: 10, diffusion_steps: 20}
 evaluation:
-  n_samples: 20
+  n_samples: 10
   classifier: {steps: 300}
+tasks:
+  "*": {generated_paraphrases: 12}   # fewer phrasebook paraphrases to embed (the full set: 120 per text)

@@ -21,7 +21,7 @@ import threading
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
-from mmfp.cli import (classifier, data, evaluate, figures, methods, pipeline, profile, report, sample,  # noqa: E402
+from mmfp.cli import (classifier, data, evaluate, figures, methods, pipeline, report, repro, sample,  # noqa: E402
                       study, task, text, train)
 from mmfp.cli.common import Parser  # noqa: E402
 from mmfp.errors import MMFPError  # noqa: E402
@@ -32,7 +32,7 @@ EXIT_INTERRUPTED = 130  # 128 + SIGINT
 EXIT_TERMINATED = 143  # 128 + SIGTERM
 HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
-COMMAND_MODULES = (task, data, train, sample, evaluate, report, classifier, figures, study, pipeline, profile, methods,
+COMMAND_MODULES = (task, data, train, sample, evaluate, report, classifier, figures, study, pipeline, repro, methods,
                    text)
 
 
@@ -75,6 +75,13 @@ def interrupted_message(signal_name: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    server = os.environ.get("MMFP_FORKSERVER")
+    if server:  # a pipeline stage under `mmfp repro`: a warm process forks and runs it (mmfp/cli/forkserver.py)
+        from mmfp.cli.forkserver import run_remote
+
+        code = run_remote(list(sys.argv[1:] if argv is None else argv), server)
+        if code is not None:
+            return code
     previous = _install_signal_handlers()
     try:
         try:

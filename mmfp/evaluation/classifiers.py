@@ -184,12 +184,22 @@ class ClassifierScorer:
                                                                   path or classifier_path(params, data.name))
 
     def correct(self, x: torch.Tensor, attributes: dict[str, str]):
+        """x (n, T, *Q) samples of one text -> accuracy column -> bool (n,)."""
+        return self.correct_many([x], [attributes])[0]
+
+    def correct_many(self, xs, attributes):
+        """The samples of many texts (a list of (n_k, T, *Q)) scored in one classifier pass."""
         import numpy as np
 
-        pred = self.classifier.predict(x)
-        out = {k: np.array([p == v for p in pred[k]]) for k, v in attributes.items()}
-        if self.joint and len(attributes) == len(self.attribute_values):
-            out[self.joint] = np.logical_and.reduce([out[k] for k in attributes])
+        pred = self.classifier.predict(torch.cat(list(xs)))
+        out, start = [], 0
+        for x, attrs in zip(xs, attributes):
+            rows = slice(start, start + x.shape[0])
+            start += x.shape[0]
+            hit = {k: np.array([p == v for p in pred[k][rows]]) for k, v in attrs.items()}
+            if self.joint and len(attrs) == len(self.attribute_values):
+                hit[self.joint] = np.logical_and.reduce([hit[k] for k in attrs])
+            out.append(hit)
         return out
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from mmfp.core.noise import TextStreams
 from mmfp.errors import MMFPError
 from mmfp.evaluation.metrics import bandwidth, jerk, mmd2
 from mmfp.tasks.base import TaskData
@@ -62,7 +63,6 @@ class EvalResult:
             "robust_accuracy": self.robust_accuracy,
             "text_ood": self.text_ood,
             "jerk": self.jerk,
-            "sample_ms": self.sample_ms,
             "classifier_accuracy": self.classifier_accuracy,
             **self.extra,
             "per_text": self.per_text,
@@ -128,40 +128,90 @@ def _short(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
+def text_seeds(seed: int, count: int) -> list[int]:
+    """The protocol's random stream of text k is a generator seeded with ``seed + k`` (k in protocol order), so a
+    text gets the same samples whether it is sampled alone or with others (:class:`mmfp.core.noise.TextStreams`)."""
+    return [int(seed) + k for k in range(count)]
+
+
+def text_groups(count: int, n: int, batch_samples: int) -> list[range]:
+    """Consecutive runs of texts sampled in one call: at most ``batch_samples`` samples (at least one text)."""
+    per_call = max(1, int(batch_samples) // max(n, 1)) if batch_samples > 0 else 1
+    return [range(i, min(i + per_call, count)) for i in range(0, count, per_call)]
+
+
+def score_many(scorer, xs: Sequence[torch.Tensor], attributes: Sequence[dict[str, str]]) -> list[dict[str, np.ndarray]]:
+    """Scores of many texts' samples; one classifier pass where the scorer has ``correct_many``."""
+    if hasattr(scorer, "correct_many"):
+        return scorer.correct_many(xs, attributes)
+    return [scorer.correct(x, a) for x, a in zip(xs, attributes)]
+
+
+def sampling_latency_ms(model, text: str, n: int, seed: int, repeats: int = 3) -> float:
+    """Median wall time (ms) of one text's ``n`` samples in one call, timed on its own."""
+    times = []
+    for r in range(repeats):
+        gen = torch.Generator().manual_seed(int(seed) + r)
+        t0 = time.perf_counter()
+        model.sample([text], n, gen)
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
+
+
 def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[EvalText] | None = None,
-             n_samples: int | None = None, seed: int | None = None, progress: bool = True) -> EvalResult:
-    """Run the protocol (or score ``texts``) for a trained method."""
+             n_samples: int | None = None, seed: int | None = None, progress: bool = True,
+             batch_samples: int | None = None) -> EvalResult:
+    """Run the protocol (or score ``texts``) for a trained method.
+
+    Texts are sampled in groups of up to ``batch_samples`` samples per call (``evaluation.batch_samples``; 0: one
+    text per call), each text from its own seeded stream, and each group is scored in one pass: the numbers do
+    not depend on the grouping (``tests/evaluation/test_batched.py``)."""
     ev = params.get("evaluation", {})
     n = int(n_samples or ev.get("n_samples", 100))
-    gen = torch.Generator().manual_seed(int(seed if seed is not None else ev.get("seed", 12345)))
+    base_seed = int(seed if seed is not None else ev.get("seed", 12345))
+    per_call = int(batch_samples if batch_samples is not None else ev.get("batch_samples", 0))
+    streams_ok = bool(getattr(model, "per_text_streams", False))
+    limit = getattr(model, "sample_batch_limit", None)
+    if limit:
+        per_call = min(per_call, int(limit)) if per_call > 0 else 0
+    if not streams_ok:
+        per_call = 0  # a method that draws its noise without mmfp.core.noise is sampled one text at a time
     items = list(texts) if texts is not None else protocol_texts(data)
+    seeds = text_seeds(base_seed, len(items))
     h = bandwidth(data.trajectories, data.space)
     task = data.task
     scorer = task.scorer(data)
-    per_text, jerks, times = [], [], []
+    per_text, jerks = [], []
     hits: dict[str, dict[str, list[np.ndarray]]] = {"seen": {}, "robust": {}}
     seen_samples: list[tuple[EvalText, torch.Tensor]] = []
     ood = model.text_ood_score([item.text for item in items]) if hasattr(model, "text_ood_score") else None
-    for k, item in enumerate(tqdm(items, desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False)):
-        t0 = time.perf_counter()
-        x = model.sample([item.text], n, gen)[0]
-        times.append(time.perf_counter() - t0)
-        if not torch.isfinite(x).all():
-            raise MMFPError(f"{model.name} produced non-finite samples for {item.text!r}")
-        ref = data.trajectories[data.demos_matching(item.attributes)]
-        score = mmd2(x, ref, h, data.space)
-        row = {"text": item.text, "group": item.group, "level": item.level, "attributes": item.attributes,
-               "mmd": score}
-        if ood is not None:
-            row["ood_score"] = float(ood[k])
-        for k, v in scorer.correct(x, item.attributes).items():
-            hits[item.group].setdefault(k, []).append(v)
-            row[f"acc_{k}"] = float(v.mean())
-        if item.group == "seen":
-            jerks.append(jerk(x, data.space))
-            seen_samples.append((item, x))
-        per_text.append(row)
+    groups = text_groups(len(items), n, per_call)
+    bar = tqdm(total=len(items), desc=f"evaluate {model.name} on {data.name}", disable=not progress, leave=False)
+    for group in groups:
+        chunk = [items[k] for k in group]
+        streams = TextStreams.seeded([seeds[k] for k in group], n)
+        xs = model.sample([item.text for item in chunk], n, streams if streams_ok else streams.generators[0])
+        for item, x in zip(chunk, xs):
+            if not torch.isfinite(x).all():
+                raise MMFPError(f"{model.name} produced non-finite samples for {item.text!r}")
+        scores = score_many(scorer, list(xs), [item.attributes for item in chunk])
+        for k, item, x, correct in zip(group, chunk, xs, scores):
+            ref = data.trajectories[data.demos_matching(item.attributes)]
+            row = {"text": item.text, "group": item.group, "level": item.level, "attributes": item.attributes,
+                   "mmd": mmd2(x, ref, h, data.space)}
+            if ood is not None:
+                row["ood_score"] = float(ood[k])
+            for col, v in correct.items():
+                hits[item.group].setdefault(col, []).append(v)
+                row[f"acc_{col}"] = float(v.mean())
+            if item.group == "seen":
+                jerks.append(jerk(x, data.space))
+                seen_samples.append((item, x))
+            per_text.append(row)
+        bar.update(len(chunk))
+    bar.close()
     extra = task.extra_metrics(data, seen_samples)
+    sample_ms = sampling_latency_ms(model, items[0].text, n, base_seed) if items else float("nan")
 
     def by_level(group: str) -> dict[str, float]:
         levels = sorted({r["level"] for r in per_text if r["group"] == group})
@@ -187,7 +237,7 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         robust_accuracy=share("robust"),
         text_ood=text_ood,
         jerk=float(np.mean(jerks)) if jerks else float("nan"),
-        sample_ms=1000.0 * float(np.median(times)),
+        sample_ms=sample_ms,
         per_text=per_text,
         classifier_accuracy=scorer.classifier_accuracy,
         extra=extra,

@@ -2,7 +2,9 @@
 
 A method is a :class:`MotionMethod` (a LightningModule) built from a typed config dataclass and a
 :class:`TaskSpec`. Training: ``compute_loss(batch) -> (loss, logs)``; the base class turns it into
-training/validation steps. Generation: ``sample(texts, n, generator) -> (len(texts), n, T, *Q)``.
+training/validation steps. Generation: ``sample(texts, n, generator) -> (len(texts), n, T, *Q)``; ``generator``
+is one ``torch.Generator`` or a :class:`mmfp.core.noise.TextStreams` (one per text), and every draw goes
+through :mod:`mmfp.core.noise`.
 Text vectors come from a frozen Sentence-BERT encoder attached with :meth:`attach_text_encoder`;
 each distinct text is encoded once per call.
 """
@@ -18,6 +20,7 @@ from typing import Any, ClassVar, Sequence
 import lightning as L
 import torch
 
+from mmfp.core import noise
 from mmfp.config.typed import from_mapping
 from mmfp.errors import MMFPError
 from mmfp.methods.text_conditioning import encode_distinct
@@ -164,6 +167,11 @@ class MotionMethod(LossModule):
     spaces: ClassVar[tuple[str, ...]] = ("euclidean", "SE3")
     needs_manifold: ClassVar[bool] = False  # two-stage methods reuse a trained motion manifold
     params_section: ClassVar[str | None] = None  # methods.<section> in params.yaml; default: name
+    # True when every random draw of ``sample`` goes through mmfp.core.noise, so that it accepts a
+    # TextStreams (one generator per text) and the evaluation can sample many texts in one call
+    per_text_streams: ClassVar[bool] = False
+    # the most samples one ``sample`` call should draw when many texts are sampled together (None: no limit)
+    sample_batch_limit: ClassVar[int | None] = None
 
     def __init__(self, config: MethodConfig, spec: TaskSpec) -> None:
         super().__init__(config, spec)
@@ -185,7 +193,7 @@ class MotionMethod(LossModule):
 
         return encode_distinct(encode, texts)
 
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         """(len(texts), n, T, *Q) trajectories in data units, without gradients."""
         raise NotImplementedError
 

@@ -17,6 +17,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from mmfp.core import noise
 from mmfp.core.geometry import (
     ROTATION_WEIGHT,
     pose_entries,
@@ -163,9 +164,9 @@ def fit_gmm(z: torch.Tensor, n_components: int, iters: int = 300, reg: float = 1
 
 
 def sample_gmm(weights: torch.Tensor, means: torch.Tensor, covs: torch.Tensor, n: int,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: noise.Noise = None) -> torch.Tensor:
     """n points (n, m) from the mixture (component by ``weights``, then its Gaussian)."""
-    comp = torch.multinomial(weights.double(), n, replacement=True, generator=generator)
-    eps = torch.randn(n, means.shape[1], generator=generator)
+    comp = noise.multinomial(weights.double(), n, generator)
+    eps = noise.randn((n, means.shape[1]), generator)
     L = torch.linalg.cholesky(covs.double()).float()
     return means[comp] + (L[comp] @ eps[..., None]).squeeze(-1)

@@ -31,6 +31,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from mmfp.core import noise
 from mmfp.core.packed import PackedLinear, bf16_matmul_supported, fast_elu, pack_linear_layers
 from mmfp.methods.solvers import ODESolver
 from mmfp.text.encoder import check_text
@@ -211,11 +212,11 @@ class FastSampler:
             return poses
 
     # ---- all of it ---------------------------------------------------------------------------
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         """(len(texts), n, T, *Q); consumes the generator as ``MMFP.sample`` does (all noise, then decoding)."""
         with torch.inference_mode():
             taus = [self.model.condition(self.model.flow.h(self.text_vector(t)[None]))[0] for t in texts]
-            z0 = torch.randn(len(texts) * n, self.m, generator=generator)
+            z0 = noise.randn((len(texts) * n, self.m), generator)
             z = torch.cat([self.latent(tau, z0[i * n : (i + 1) * n]) for i, tau in enumerate(taus)])
             x = self.decode(z)
         return x.reshape(len(texts), n, *x.shape[1:])

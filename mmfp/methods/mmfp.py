@@ -10,6 +10,7 @@ from typing import Any, Sequence
 
 import torch
 
+from mmfp.core import noise
 from mmfp.methods.base import MotionMethod, TaskSpec
 from mmfp.methods.latent_flow import LatentFlow, LatentFlowConfig
 from mmfp.methods.manifold import ManifoldConfig, MotionManifold
@@ -21,6 +22,7 @@ class MMFP(MotionMethod):
     from N(0, I), un-normalises the latents and decodes them with f."""
 
     name = "mmfp"
+    per_text_streams = True  # its draws go through mmfp.core.noise
     config_cls = LatentFlowConfig
     needs_manifold = True
 
@@ -118,19 +120,19 @@ class MMFP(MotionMethod):
             return self.support.score(self.flow.h(c))
 
     @torch.no_grad()
-    def sample_latent(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None,
+    def sample_latent(self, texts: Sequence[str], n: int, generator: noise.Noise = None,
                       return_path: bool = False) -> torch.Tensor:
         """Un-normalised latent samples (len(texts), n, m) (or paths (steps + 1, len(texts), n, m))."""
         tau = self.text_embedding(texts)
         m = self.z_mean.shape[0]
-        z0 = torch.randn(len(texts) * n, m, generator=generator)
+        z0 = noise.randn((len(texts) * n, m), generator)
         tau_rep = tau.repeat_interleave(n, dim=0)
         z = self.flow.sample(tau_rep, z0, return_path=return_path)
         z = z * self.z_std + self.z_mean
         return z.reshape(*z.shape[:-2], len(texts), n, m)
 
     @torch.no_grad()
-    def sample(self, texts: Sequence[str], n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         z = self.sample_latent(texts, n, generator)
         x = self.manifold.decode(z.reshape(-1, z.shape[-1]))
         return x.reshape(len(texts), n, *x.shape[1:])

@@ -320,22 +320,27 @@ def evaluate_to_json(params: Any, task: str, method: str, run_id: str | None = N
     texts = texts_from_file(Path(texts_file), data) if texts_file else None
     model, rid = load_model(params, task, method, run_id, checkpoint, data=data)
     result = evaluate(model, data, params, texts, progress=progress)
-    rid = rid or model.meta.get("run_id", "")
+    if not rid:
+        from mmfp.pipeline.runner import checkpoint_run_id
+
+        rid = checkpoint_run_id(params, model) if log_mlflow else model.meta.get("run_id", "")
     seed = model.meta.get("seed")
     if seed is None and rid:
         from mmfp.pipeline import tracking
 
         seed = int(tracking.get_run(params, rid).data.tags.get("seed", 0))
-    blob = {"task": task, "method": method, "seed": int(seed or 0), "run_id": rid, **result.to_json()}
+    # the metrics file holds what the model and the seed determine, so that a rerun writes the same bytes (DVC):
+    # the model's MLflow run and the sampling time go to MLflow (and the latency benchmark), not into the file
+    blob = {"task": task, "method": method, "seed": int(seed or 0), **result.to_json()}
     if log_mlflow and rid:
         from mmfp.pipeline.evaluation_runs import log_evaluation
 
-        log_evaluation(params, task, method, rid, blob)
+        log_evaluation(params, task, method, rid, {**blob, "run_id": rid, "sample_ms": result.sample_ms})
     if out is not None:
         tmp = out.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(blob, indent=1))
         tmp.replace(out)
-    return blob
+    return {**blob, "run_id": rid, "sample_ms": result.sample_ms}
 
 
 def summary(blob: dict[str, Any]) -> dict[str, Any]:

@@ -130,7 +130,7 @@ def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, pro
         m = load_checkpoint(out)  # an unsafe, corrupt or truncated file is refused (one line), not trained over
         if isinstance(m, MotionManifold) and m.params_hash == h:
             check_matches(m.checkpoint(), out, **expectation(data))
-            return m, m.meta.get("run_id", "")
+            return m, checkpoint_run_id(params, m)
     for run in tracking.find_runs(params, data.name, {"stage": "manifold", "params_hash": h}):
         try:
             path = tracking.download_checkpoint(params, run.info.run_id)
@@ -165,7 +165,7 @@ def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: 
         resume = _with_run(resume, active.info.run_id)
         model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress,
                              resume=resume)
-        model.meta = {"run_id": active.info.run_id, "task": data.name, "seed": seed, "method": "manifold"}
+        model.meta = checkpoint_meta(data.name, "manifold", seed, h)
         with torch.no_grad():
             from mmfp.core.geometry import trajectory_distance_sq
 
@@ -267,6 +267,26 @@ def resume_for(params: dict[str, Any], task: str, method: str, seed: int, stage_
     return Resume(root / task / f"{method}-seed{seed}-{stage_hash[:16]}.ckpt", every)
 
 
+def checkpoint_meta(task: str, method: str, seed: int, stage_hash: str) -> dict[str, Any]:
+    """What a checkpoint says about itself. No MLflow run id: the file's bytes depend only on what was trained
+    (DVC compares them across runs and machines); :func:`checkpoint_run_id` finds the run from these fields."""
+    return {"task": task, "method": method, "seed": int(seed), "stage_hash": stage_hash}
+
+
+def checkpoint_run_id(params: dict[str, Any], model) -> str:
+    """The newest finished MLflow run that trained a model like ``model`` (same task, method, seed and stage
+    hash), or the run id an older checkpoint carries, or "" when this store has none (e.g. after ``dvc pull``)."""
+    meta = dict(getattr(model, "meta", {}) or {})
+    if meta.get("run_id"):
+        return str(meta["run_id"])
+    if not meta.get("stage_hash") or not meta.get("task"):
+        return ""
+    stage = "manifold" if meta.get("method") == "manifold" else "model"
+    runs = tracking.find_runs(params, str(meta["task"]), {"stage": stage, "method": str(meta["method"]),
+                                                         "seed": str(meta["seed"]), "params_hash": str(meta["stage_hash"])})
+    return runs[0].info.run_id if runs else ""
+
+
 def _resume_tags(resume: Resume, what: str) -> dict[str, str]:
     """Tags of a run that continues a resume file (and a line on stderr saying so); ``{}`` for a fresh start."""
     if not resume.enabled:
@@ -331,7 +351,7 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
         model = fit_method(params, method, data, encoder, seed, manifold,
                            logger=_mlflow_logger(params, active.info.run_id), progress=progress,
                            resume=_with_run(resume, active.info.run_id))
-        model.meta = {"run_id": active.info.run_id, "task": task, "seed": seed, "method": method}
+        model.meta = checkpoint_meta(task, method, seed, stage_hash)
         _log_checkpoint(mlflow, model, out)
         from mmfp.reporting.figures import training_figures
 
@@ -364,7 +384,7 @@ def load_manifold_file(params: dict[str, Any], data: TaskData, seed: int, path: 
     if m.params_hash != h:
         raise MMFPError(f"{path} was trained for other params/seed than {data.name} seed {seed}; retrain it with "
                         f"`mmfp train-manifold --task {data.name} --seed {seed} --out {path}`")
-    return m, m.meta.get("run_id", "")
+    return m, checkpoint_run_id(params, m)
 
 
 def load_model(params: dict[str, Any], task: str, method: str, run_id: str | None = None,

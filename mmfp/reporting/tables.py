@@ -21,9 +21,11 @@ from mmfp.tasks.base import Task
 
 CSV_HEADER = ["method", "metric", "column", "mean", "std", "n_seeds", "paper", "carried"]
 CARRIED_MARK = " †"
-SCALAR_METRICS = ("jerk", "sample_ms")
+# sampling time is not a column: it depends on the machine and on what else runs, so a table that held it could not
+# be rebuilt bit for bit; `python benchmarks/latency.py` measures it (docs/benchmarks.md), MLflow keeps each run's
+SCALAR_METRICS = ("jerk",)
 BASE_HEADERS = {"mmd": "MMD", "robust_mmd": "robust MMD", "accuracy": "acc.", "robust_accuracy": "robust acc.",
-                "jerk": "jerk", "sample_ms": "ms / 100"}
+                "jerk": "jerk"}
 LEVEL_METRICS = ("mmd", "robust_mmd", "accuracy", "robust_accuracy")  # metric -> {column: value} in a metrics blob
 
 
@@ -37,7 +39,7 @@ def columns_of(task: Task) -> list[tuple[str, str]]:
         cols += [("robust_mmd", lv) for lv in levels]
     cols += [("accuracy", a) for a in task.accuracy_columns()]
     cols += [("robust_accuracy", a) for a in task.accuracy_columns()]
-    cols += [("jerk", "all"), ("sample_ms", "all")]
+    cols += [("jerk", "all")]
     cols += [(key, "all") for key, _ in task.extra_columns]
     return cols
 
@@ -138,9 +140,6 @@ def _fmt(metric: str, v: float | None, std: float | None = None, fractions: set[
     if metric in fractions:
         s = f"{100 * v:.1f}"
         return s if std is None else f"{s} ± {100 * std:.1f}"
-    if metric == "sample_ms":
-        s = f"{v:.1f}"
-        return s if std is None else f"{s} ± {std:.1f}"
     if metric == "jerk":
         s = f"{v:.2e}"
         return s if std is None else f"{s} ± {std:.1e}"

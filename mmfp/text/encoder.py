@@ -116,11 +116,12 @@ class TextEncoder:
 
     @classmethod
     def from_params(cls, params: dict) -> "TextEncoder | EnsembleEncoder":
-        """The encoder of ``text.model``: one model, or ``A+B`` (an :class:`EnsembleEncoder` of both)."""
+        """The encoder of ``text.model``: one model, or ``A+B`` (an :class:`EnsembleEncoder` of both).
+        ``$MMFP_TEXT_CACHE`` replaces ``text.cache_dir`` (a cache: the vectors are the same wherever it is)."""
         from mmfp.config import resolve_path
 
         cfg = params.get("text", {})
-        cache = cfg.get("cache_dir")
+        cache = os.environ.get("MMFP_TEXT_CACHE") or cfg.get("cache_dir")
         model = str(cfg.get("model", DEFAULT_MODEL))
         kwargs = {"cache_dir": resolve_path(params, cache) if cache else None, "batch_size": cfg.get("batch_size", 64)}
         if ENSEMBLE_SEPARATOR in model:

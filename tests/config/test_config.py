@@ -220,9 +220,20 @@ def test_quick_profile_caps_every_budget_including_tuned_task_blocks(tmp_path):
         assert p["evaluation"]["n_samples"] < full["evaluation"]["n_samples"]
 
 
-def test_quick_profile_command_prints_dvc_flags(capsys):
-    assert main(["quick-profile"]) == 0
-    assert capsys.readouterr().out.split() == ["-S", "profile=quick", "-S", "seeds=[0]"]
+def test_quick_check_writes_the_profile_and_its_seeds_into_its_params():
+    """dvc.yaml's matrices read ``seeds`` from params.yaml itself, so the quick workspace's params.yaml gets the
+    profile's top-level values as well as ``profile: quick``."""
+    import yaml
+
+    from mmfp.config import profile_flags
+    from mmfp.pipeline.quick import QUICK_PROFILE, quick_params
+
+    raw = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+    flags = profile_flags(load_params(REPO_ROOT / "params.yaml"), QUICK_PROFILE)
+    assert flags == ["profile=quick", "seeds=[0]"]
+    quick = quick_params(raw, flags)
+    assert quick["profile"] == "quick" and quick["seeds"] == [0]
+    assert raw["profile"] == "none" and raw["seeds"] == [0, 1, 2]  # the repository's params are not modified
 
 
 def test_tiny_fixture_is_the_tiny_profile(tiny):

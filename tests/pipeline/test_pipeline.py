@@ -44,7 +44,7 @@ def test_stages_call_only_the_cli_and_declare_deps_and_outs():
         body = stage.get("do", stage)
         assert body["cmd"].strip().startswith("mmfp "), name
         assert body.get("deps"), name
-        assert body.get("outs") or body.get("metrics"), name
+        assert body.get("outs") or body.get("metrics") or body.get("plots"), name
         if name != "resolve":  # what a stage reads comes from its resolved file, not hand-listed keys or code
             assert "params" not in body, name
             assert any(str(d).startswith("artifacts/resolved/") for d in body["deps"]), name

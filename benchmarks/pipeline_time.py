@@ -1,0 +1,129 @@
+"""The README's main command, timed from a clean clone.
+
+    python benchmarks/pipeline_time.py            # the whole pipeline -> reports/benchmarks/pipeline.md
+    python benchmarks/pipeline_time.py --quick    # the quick check    -> reports/benchmarks/pipeline_quick.md
+
+Clones the repository's committed HEAD into a temporary folder, runs the README's main command there (the first
+command of its Set-up section: a fresh virtual environment, the install, then ``mmfp repro``; with ``--quick`` the
+same with ``mmfp quick-check``), and writes a report: the total wall time, the install, every stage with its wall
+and CPU seconds and the worker that ran it (``artifacts/pipeline/stages.json`` of the run), the cores and the
+commit. ``--keep`` keeps the clone (its outputs: models, metrics, tables) and prints where it is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import REPO, command_line, header, md_table, write_report  # noqa: E402
+
+MAIN_COMMAND = "mmfp repro"
+QUICK_COMMAND = "mmfp quick-check"
+
+
+def readme_main_command(readme: Path) -> str:
+    """The first fenced bash command of the README that runs the pipeline (``... mmfp repro``)."""
+    for block in re.findall(r"```bash\n(.*?)```", readme.read_text(encoding="utf-8"), flags=re.S):
+        for line in block.splitlines():
+            if line.strip().endswith(MAIN_COMMAND) and "pip install" in line:
+                return line.strip()
+    raise SystemExit(f"no set-up command ending in `{MAIN_COMMAND}` found in {readme.name}")
+
+
+def pouring_dir() -> str:
+    sys.path.insert(0, str(REPO))
+    from mmfp.config import load_params, resolve_path
+
+    params = load_params(REPO / "params.yaml")
+    return str(resolve_path(params, params["tasks"]["pouring"]["data_dir"]).resolve())
+
+
+def stage_kind(stage: str) -> str:
+    return stage.split("@")[0]
+
+
+def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,
+           commit: str) -> str:
+    stages = record["stages"]
+    cpu = sum(s["cpu_s"] for s in stages)
+    kinds: dict[str, list[dict]] = defaultdict(list)
+    for s in stages:
+        kinds[stage_kind(s["stage"])].append(s)
+    t0 = min((s["started"] for s in stages), default=0.0)
+    title = "The quick check from a clean clone" if quick else "The whole pipeline from a clean clone"
+    lines = [header(title, cmdline),
+             f"Command (the README's, run in a fresh clone of commit `{commit[:12]}`):", "", f"    {command}", "",
+             f"**Total: {total_s / 60:.1f} min wall** ({total_s:.0f} s): install {install_s:.0f} s, "
+             f"`{QUICK_COMMAND if quick else MAIN_COMMAND}` {record['wall_s']:.0f} s, of which the closing "
+             f"`dvc repro` (every stage restored from the run-cache, dvc.lock written) {record['final_dvc_repro_s']:.0f} s. "
+             f"{len(stages)} stages on {record['workers']} worker(s) ({record['scheduler']}), {record['cpu_count']} "
+             f"logical CPUs; stage CPU {cpu / 60:.1f} min in all ({cpu / max(record['wall_s'], 1e-9):.2f} cores busy "
+             "on average).", "",
+             "Each stage's time is its `dvc repro <stage>` in a worker's workspace: DVC's own work (restoring "
+             "upstream outputs from the run-cache, hashing, the lock file) plus the stage command.", "",
+             "## By kind of stage", "",
+             md_table(["kind", "stages", "wall s (sum)", "CPU s (sum)", "longest s"],
+                      [[k, len(v), round(sum(s["wall_s"] for s in v)), round(sum(s["cpu_s"] for s in v)),
+                        round(max(s["wall_s"] for s in v))] for k, v in sorted(kinds.items(),
+                                                                             key=lambda kv: -sum(s["wall_s"] for s in kv[1]))]),
+             "", "## Every stage, in start order", "",
+             md_table(["stage", "start s", "wall s", "CPU s", "worker"],
+                      [[s["stage"], round(s["started"] - t0), round(s["wall_s"], 1), round(s["cpu_s"], 1),
+                        f"pid {s['pid']}"] for s in stages]), ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="time the quick check instead of the whole pipeline")
+    ap.add_argument("--keep", action="store_true", help="keep the clone")
+    args = ap.parse_args(argv)
+    command = readme_main_command(REPO / "README.md")
+    if args.quick:
+        command = command.removesuffix(MAIN_COMMAND) + QUICK_COMMAND
+    clone = Path(tempfile.mkdtemp(prefix="mmfp-pipeline-time-"))
+    try:
+        subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=clone, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "MLFLOW_TRACKING_URI", "MMFP_PROFILE",
+                                                               "PYTHONPATH")}
+        env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                      if not p.startswith(str(REPO)))  # not this checkout's virtual environment
+        env["MMFP_POURING_DIR"] = pouring_dir()
+        install = command[: command.rindex("&&")].strip()
+        print(f"clone: {clone}\ncommand: {command}", flush=True)
+        t0 = time.perf_counter()
+        subprocess.run(["bash", "-c", install], cwd=clone, env=env, check=True)
+        install_s = time.perf_counter() - t0
+        run = subprocess.run(["bash", "-c", command], cwd=clone, env=env)
+        total_s = time.perf_counter() - t0
+        if run.returncode != 0:
+            print(f"the main command failed (exit {run.returncode}) after {total_s:.0f} s; clone kept: {clone}")
+            args.keep = True
+            return 1
+        ws = clone / ".cache" / "quick-check" if args.quick else clone
+        record = json.loads((ws / "artifacts" / "pipeline" / "stages.json").read_text())
+        text = report(record, total_s, install_s, command, command_line("pipeline_time.py", argv), args.quick, commit)
+        path = write_report("pipeline_quick" if args.quick else "pipeline", text)
+        print(f"total {total_s / 60:.1f} min; wrote {path}")
+        return 0
+    finally:
+        if args.keep:
+            print(f"clone kept: {clone}")
+        else:
+            shutil.rmtree(clone, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,214 @@
+"""A warm ``mmfp`` for pipeline stages: imports once, forks per command.
+
+A stage command spends about 6 s importing torch, Lightning (which imports torchmetrics, transformers and
+scipy), MLflow and sentence-transformers before it does any work; the pipeline has ~145 stages. ``mmfp repro``
+starts one server per worker (``python -m mmfp.cli.forkserver SOCKET``, :mod:`mmfp.pipeline.parallel`); it imports all of that once, and every ``mmfp`` command that finds
+``$MMFP_FORKSERVER`` set sends its request there and the server forks a child that runs it (milliseconds).
+
+Protocol (a Unix socket): the client sends its stdin, stdout and stderr file descriptors (SCM_RIGHTS) with one
+length-prefixed JSON message ``{argv, cwd, env}``; the server forks; the child takes over the descriptors, the
+folder and the environment, sends its pid, runs ``mmfp.cli`` on ``argv``, sends its exit status and exits. The
+client passes SIGTERM / SIGINT on to the child. When no server answers, the client runs the command itself.
+
+Fork safety: the server only imports (it runs no tensor operation, so no OpenMP pool exists to be copied, and no
+MLflow store or thread is open); each child sets its thread count and seeds as a fresh process does. Stage
+outputs are the same as from fresh processes (``tests/pipeline/test_parallel.py`` compares ``dvc.lock``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import struct
+import sys
+
+ENV = "MMFP_FORKSERVER"
+PRELOAD = ("torch", "lightning.pytorch", "mlflow", "sentence_transformers", "matplotlib.pyplot", "pinocchio",
+           "mmfp.cli", "mmfp.pipeline.runner", "mmfp.pipeline.inference", "mmfp.pipeline.tracking",
+           "mmfp.methods.registry", "mmfp.evaluation.protocol", "mmfp.evaluation.classifiers", "mmfp.tasks",
+           "mmfp.text.encoder", "mmfp.reporting.tables", "mmfp.cli.figures")
+_HEADER = struct.Struct("!I")
+
+
+def _send(conn: socket.socket, blob: dict) -> None:
+    data = json.dumps(blob).encode()
+    conn.sendall(_HEADER.pack(len(data)) + data)
+
+
+def _recv(conn: socket.socket) -> dict | None:
+    head = _read(conn, _HEADER.size)
+    if head is None:
+        return None
+    body = _read(conn, _HEADER.unpack(head)[0])
+    return None if body is None else json.loads(body)
+
+
+def _read(conn: socket.socket, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        chunk = conn.recv(n - len(buf))
+        if not chunk:
+            return None
+        buf += chunk
+    return buf
+
+
+# ---- client ---------------------------------------------------------------------------------------------------
+
+def run_remote(argv: list[str], path: str) -> int | None:
+    """Run ``mmfp argv`` in the server at ``path``; its exit status, or None when no server answers."""
+    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        conn.connect(path)
+    except OSError:
+        conn.close()
+        return None
+    with conn:
+        msg = json.dumps({"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}).encode()
+        socket.send_fds(conn, [_HEADER.pack(len(msg)) + msg], [0, 1, 2])
+        hello = _recv(conn)
+        if hello is None:
+            return None  # the server went away before forking: run it here
+        child = int(hello["pid"])
+
+        def forward(signum, frame):
+            try:
+                os.kill(child, signum)
+            except ProcessLookupError:
+                pass
+
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, forward)
+        done = _recv(conn)
+        if done is None:
+            print(f"mmfp: the forked command (pid {child}) died without an exit status", file=sys.stderr)
+            return 1
+        return int(done["exit"])
+
+
+# ---- server ---------------------------------------------------------------------------------------------------
+
+def preload() -> None:
+    import importlib
+    import logging
+
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    for name in PRELOAD:
+        try:
+            importlib.import_module(name)
+        except Exception:  # noqa: BLE001 - an optional module missing only costs its import in the child
+            continue
+    logging.shutdown()
+
+
+def serve(path: str) -> None:
+    """Import, then accept requests at ``path`` until the parent process goes away."""
+    parent = os.getppid()
+    preload()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    tmp = path + ".tmp"
+    if os.path.exists(tmp):
+        os.unlink(tmp)
+    srv.bind(tmp)
+    srv.listen(64)
+    os.replace(tmp, path)  # the socket appears once it accepts
+    srv.settimeout(2.0)
+    while os.getppid() == parent:
+        try:
+            conn, _ = srv.accept()
+        except socket.timeout:
+            continue
+        conn.settimeout(None)
+        try:
+            data, fds, _, _ = socket.recv_fds(conn, 1 << 22, 3)
+        except OSError:
+            conn.close()
+            continue
+        pid = os.fork()
+        if pid == 0:
+            srv.close()
+            _child(conn, data, fds)  # never returns
+        for fd in fds:
+            os.close(fd)
+        conn.close()
+    srv.close()
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+
+
+def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
+    code = 1
+    try:
+        size = _HEADER.unpack(data[: _HEADER.size])[0]
+        body = data[_HEADER.size :]
+        while len(body) < size:
+            more = conn.recv(size - len(body))
+            if not more:
+                raise OSError("truncated request")
+            body += more
+        req = json.loads(body)
+        for target, fd in enumerate(fds):
+            os.dup2(fd, target)
+            os.close(fd)
+        os.chdir(req["cwd"])
+        os.environ.clear()
+        os.environ.update(req["env"])
+        os.environ.pop(ENV, None)
+        for sig in (signal.SIGCHLD, signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, signal.SIG_DFL)
+        _send(conn, {"pid": os.getpid()})
+        from mmfp.cli import main
+
+        sys.argv = ["mmfp", *req["argv"]]
+        try:
+            code = int(main(req["argv"]) or 0)
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BaseException as exc:  # noqa: BLE001 - reported to the client as a failure
+        print(f"mmfp: forked command failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except Exception:  # noqa: BLE001
+            pass
+        _log_cpu()
+        try:
+            _send(conn, {"exit": code})
+        except OSError:
+            pass
+        os._exit(code)
+
+
+CPU_LOG_ENV = "MMFP_CPU_LOG"
+
+
+def _log_cpu() -> None:
+    """Append this child's CPU seconds (its own and its children's) to ``$MMFP_CPU_LOG``: it is not a child of
+    the process that started the command, whose ``RUSAGE_CHILDREN`` therefore misses it."""
+    path = os.environ.get(CPU_LOG_ENV)
+    if not path:
+        return
+    import resource
+
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        u = resource.getrusage(who)
+        total += u.ru_utime + u.ru_stime
+    try:
+        with open(path, "a") as fh:
+            fh.write(f"{total:.3f}\n")
+    except OSError:
+        pass
+
+
+if __name__ == "__main__":
+    serve(sys.argv[1])

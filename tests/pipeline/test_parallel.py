@@ -1,0 +1,197 @@
+"""``mmfp repro`` on every core and on a Dask cluster, the quick check's isolation, and a DVC remote round trip: each
+in throw-away copies of the repository on the tiny profile, compared with a serial ``dvc repro`` (slow tier)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mmfp.config import REPO_ROOT
+from mmfp.pipeline import parallel
+from mmfp.pipeline.parallel import stages_to_run
+
+BIN = Path(sys.executable).parent
+# a small pipeline that still has every kind of stage: data, embed, classifier, manifold, one- and two-stage
+# training and evaluation, report, figures, on an R^n task and on SE(3)
+PIPELINE = {"tasks": ["toy2d", "pouring"], "models": ["toy2d/ddpm", "pouring/tcvae"],
+            "latent_models": ["toy2d/mmfp", "pouring/mmfp"]}
+GIT = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
+
+
+# ---- fast: the stage order ----------------------------------------------------------------------------------
+def test_stages_to_run_follow_their_upstream_stages():
+    graph = {"a": [], "b": ["a"], "c": ["b"], "d": ["a"], "e": []}
+    assert stages_to_run(graph, ["a"]) == ["a", "b", "c", "d"]
+    assert stages_to_run(graph, ["b"]) == ["b", "c"]
+    assert stages_to_run(graph, ["a"], targets=["c"]) == ["a", "b", "c"]
+    assert stages_to_run(graph, []) == []
+    with pytest.raises(Exception, match="unknown stage 'zz'"):
+        stages_to_run(graph, ["a"], targets=["zz"])
+
+
+def test_repro_rejects_zero_jobs(capsys):
+    from mmfp.cli import main
+
+    assert main(["repro", "--jobs", "0"]) == 2
+    assert "--jobs 0: give at least 1" in capsys.readouterr().err
+
+
+# ---- slow: whole runs ---------------------------------------------------------------------------------------
+def _env(repo: Path) -> dict[str, str]:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MLFLOW_TRACKING_URI": f"sqlite:///{repo / 'mlflow.db'}",
+           "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}",
+           "MMFP_TEXT_CACHE": str(REPO_ROOT / ".cache" / "text_embeddings")}
+    env.pop("MMFP_PROFILE", None)
+    return env
+
+
+def _make_repo(dst: Path, tmp: Path, profile: str = "tiny") -> Path:
+    """A git repository holding a copy of the working tree with the ``profile`` budgets, one seed and the small
+    pipeline, its own DVC cache and MLflow store."""
+    from conftest import tiny_params_file
+
+    parallel.copy_workspace(REPO_ROOT, dst)
+    shutil.rmtree(dst / ".git")
+    params = yaml.safe_load(tiny_params_file(tmp).read_text())
+    params["profile"] = profile
+    params["seeds"] = [0]
+    params["pipeline"] = dict(PIPELINE)
+    (dst / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    shutil.copytree(tmp / "configs", dst / "configs", dirs_exist_ok=True)
+    for cmd in (["git", "init", "-q"], ["git", "add", "-A"], [*GIT, "commit", "-qm", "copy"]):
+        subprocess.run(cmd, cwd=dst, check=True, capture_output=True)
+    return dst
+
+
+def _run(cmd: list[str], repo: Path, timeout: int = 1800) -> subprocess.CompletedProcess:
+    r = subprocess.run(cmd, cwd=repo, env=_env(repo), capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, f"{cmd}: {r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    return r
+
+
+def _outputs(repo: Path) -> dict[str, str]:
+    """sha256 of every metrics file and of the models and manifolds."""
+    out = {}
+    for folder in ("metrics", "artifacts/models", "artifacts/manifolds", "artifacts/classifiers"):
+        for f in sorted((repo / folder).rglob("*")):
+            if f.is_file():
+                out[str(f.relative_to(repo))] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    """The small pipeline reproduced by a plain serial ``dvc repro``."""
+    tmp = tmp_path_factory.mktemp("serial")
+    repo = _make_repo(tmp / "repo", tmp)
+    _run(["dvc", "repro"], repo)
+    return repo
+
+
+def _same_as_serial(repo: Path, serial: Path) -> None:
+    assert (repo / "dvc.lock").read_text() == (serial / "dvc.lock").read_text()
+    theirs, ours = _outputs(serial), _outputs(repo)
+    assert ours.keys() == theirs.keys() and ours == theirs
+    status = _run(["dvc", "status"], repo)
+    assert "up to date" in status.stdout, status.stdout
+
+
+@pytest.mark.slow
+def test_repro_on_two_cores_equals_serial_repro(serial, tmp_path):
+    repo = _make_repo(tmp_path / "repo", tmp_path)
+    r = _run([str(BIN / "mmfp"), "repro", "--jobs", "2"], repo)
+    assert "[1/" in r.stdout
+    _same_as_serial(repo, serial)
+    record = json.loads((repo / "artifacts" / "pipeline" / "stages.json").read_text())
+    assert record["workers"] == 2 and not record["failed"]
+    assert len({s["pid"] for s in record["stages"]}) == 2  # both workers ran stages
+    assert all(s["wall_s"] > 0 and s["cpu_s"] > 0 for s in record["stages"])
+    # up to date: nothing runs again
+    again = _run([str(BIN / "mmfp"), "repro", "--jobs", "2"], repo)
+    assert "ran 0 stage(s)" in again.stdout
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_repro_on_a_dask_cluster_of_two_workers_equals_serial_repro(serial, tmp_path):
+    """A real Dask cluster on loopback: a scheduler and two worker processes started as a lab would start them."""
+    repo = _make_repo(tmp_path / "repo", tmp_path)
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = _env(repo)
+    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        time.sleep(2)
+        for k in range(2):
+            procs.append(subprocess.Popen([str(BIN / "dask"), "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                           "--no-dashboard", "--name", f"w{k}", "--memory-limit", "0"], env=env,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from dask.distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+        r = _run([str(BIN / "mmfp"), "repro", "--scheduler", address], repo)
+        assert "[1/" in r.stdout
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+    _same_as_serial(repo, serial)
+    record = json.loads((repo / "artifacts" / "pipeline" / "stages.json").read_text())
+    assert record["scheduler"] == address and record["workers"] == 2
+    assert len({s["pid"] for s in record["stages"]}) == 2  # stages ran on both workers
+
+
+@pytest.mark.slow
+def test_dvc_remote_round_trip(serial, tmp_path):
+    """Push the serial run's outputs to a local remote; a fresh clone pulls them and is up to date."""
+    remote = tmp_path / "remote"
+    src = tmp_path / "src"
+    shutil.copytree(serial, src, symlinks=True)
+    _run(["dvc", "remote", "add", "-f", "--local", "-d", "test", str(remote)], src)
+    _run([*GIT, "add", "-A"], src)
+    _run([*GIT, "commit", "-qm", "outputs"], src)
+    _run(["dvc", "push"], src)
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(src), str(clone)], check=True)
+    _run(["dvc", "remote", "add", "-f", "--local", "-d", "test", str(remote)], clone)
+    _run(["dvc", "pull"], clone)
+    status = _run(["dvc", "status"], clone)
+    assert "up to date" in status.stdout, status.stdout
+    assert _outputs(clone) == _outputs(serial)
+
+
+@pytest.mark.slow
+def test_quick_check_leaves_the_workspace_alone(tmp_path):
+    """``mmfp quick-check`` in a repository: its own workspace, DVC cache and MLflow store; the repository's
+    metrics, dvc.lock and MLflow store are not written."""
+    repo = _make_repo(tmp_path / "repo", tmp_path, profile="none")
+    before = {p: hashlib.sha256((repo / p).read_bytes()).hexdigest()
+              for p in ("params.yaml", *[str(f.relative_to(repo)) for f in (repo / "metrics").rglob("*.json")])}
+    r = _run([str(BIN / "mmfp"), "quick-check", "--jobs", "2"], repo)
+    assert "quick-check tables" in r.stdout
+    ws = repo / ".cache" / "quick-check"
+    assert (ws / "dvc.lock").is_file() and (ws / "mlflow.db").is_file()
+    assert yaml.safe_load((ws / "params.yaml").read_text())["profile"] == "quick"
+    after = {p: hashlib.sha256((repo / p).read_bytes()).hexdigest() for p in before}
+    assert after == before
+    assert not (repo / "dvc.lock").exists() and not (repo / "mlflow.db").exists()
+    assert not (repo / ".dvc" / "cache").exists()
+    assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
