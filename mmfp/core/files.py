@@ -23,3 +23,26 @@ def atomic_folder(out_dir: Path) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def save_torch(obj, path: str | Path) -> Path:
+    """``torch.save(obj)`` to ``path`` atomically, with the same bytes for the same ``obj`` whatever the file is
+    called: ``torch.save`` to a file names the zip archive inside after the file (here a temporary, process-unique
+    name), so it is written to memory first (archive name ``archive``), then to a sibling file that replaces
+    ``path``. DVC compares outputs by their bytes."""
+    import io
+    import os
+
+    import torch
+
+    path = Path(path)
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # same folder: the rename is atomic
+    try:
+        tmp.write_bytes(buf.getvalue())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

@@ -152,12 +152,12 @@ def load_or_train(data, cfg: ClassifierConfig, path: Path) -> tuple[AttributeCla
     acc = clf.fit(data.trajectories, data.attributes)
     clf.eval()
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
+    from mmfp.core.files import save_torch
+
     blob = {"kind": "classifier", "task": data.name, "config": asdict(cfg), "data": fingerprint,
             "n_demos": data.n_demos, "state_dict": clf.state_dict(), "test_accuracy": acc}
     blob[CHECKSUM_KEY] = checkpoint_digest(blob, CLASSIFIER_METADATA)
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    save_torch(blob, path)
     return clf, acc
 
 
@@ -210,9 +210,8 @@ def prepare_scorer(data, params, out: Path) -> dict:
     if task.uses_classifier:
         _, acc = load_or_train(data, classifier_config(params), out)
         return {"task": data.name, "scorer": "classifier", "held_out_augmented_accuracy": acc, "checkpoint": str(out)}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    torch.save({"kind": "geometric", "task": data.name, "data": data.fingerprint(),
-                "accuracy_columns": task.accuracy_columns()}, tmp)
-    tmp.replace(out)
+    from mmfp.core.files import save_torch
+
+    save_torch({"kind": "geometric", "task": data.name, "data": data.fingerprint(),
+                "accuracy_columns": task.accuracy_columns()}, out)
     return {"task": data.name, "scorer": "geometric", "accuracy_columns": task.accuracy_columns(), "checkpoint": str(out)}

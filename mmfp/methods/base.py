@@ -11,7 +11,6 @@ each distinct text is encoded once per call.
 
 from __future__ import annotations
 
-import os
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -149,15 +148,10 @@ class LossModule(L.LightningModule):
         return cls(config, spec)
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # same folder: the rename is atomic
-        try:
-            torch.save(self.checkpoint(), tmp)
-            tmp.replace(path)
-        finally:
-            tmp.unlink(missing_ok=True)
-        return path
+        """The checkpoint at ``path``, atomically; the same model gives the same bytes (:func:`save_torch`)."""
+        from mmfp.core.files import save_torch
+
+        return save_torch(self.checkpoint(), path)
 
 
 class MotionMethod(LossModule):

@@ -139,10 +139,9 @@ def add_checksum(path: str | Path) -> Path:
         return path
     load_checkpoint_blob(path, blob)  # it must rebuild
     blob[CHECKSUM_KEY] = checkpoint_digest(blob)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
-    return path
+    from mmfp.core.files import save_torch
+
+    return save_torch(blob, path)
 
 
 def load_checkpoint_blob(path: str | Path, blob: dict[str, Any]) -> LossModule:

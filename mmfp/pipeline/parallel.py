@@ -348,6 +348,9 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
                     line = f"[{done}/{len(order)}] {stage}  FAILED: {exc}"
                 if progress:
                     print(line, flush=True)
+                if result.stages and result.stages[-1].stage == stage:  # kept as it goes: a stopped run still tells
+                    with open(Path(ctx.run_dir) / "stages.jsonl", "a") as fh:
+                        fh.write(json.dumps(asdict(result.stages[-1])) + "\n")
         finally:
             client.close()
             if cluster is not None:

@@ -233,10 +233,25 @@ def _display(path: Path, root: Path) -> str:
         return Path(os.path.relpath(path, os.path.abspath(root))).as_posix()
 
 
+EXTERNAL = "external:"  # key prefix of input files outside the workspace
+
+
 def _hash_tree(path: Path, root: Path) -> dict[str, str]:
+    """``{name: sha256}`` of the files under ``path``. Inside ``root`` a name is the path relative to it; outside
+    (e.g. the pouring data read in place) it is ``external:<folder name>/<path inside the folder>``, so that the
+    resolved files do not depend on where the workspace or the data lie (clones, worker workspaces, machines)."""
     files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file()
                                                  and "__pycache__" not in p.parts and p.suffix != ".lock")
-    return {_display(f, root): code_deps.file_sha256(f) for f in files}
+    base = Path(os.path.abspath(path))
+    inside = Path(os.path.abspath(root)) in (base, *base.parents)
+
+    def name(f: Path) -> str:
+        if inside:
+            return _display(f, root)
+        rel = Path(os.path.abspath(f)).relative_to(base.parent)
+        return EXTERNAL + rel.as_posix()
+
+    return {name(f): code_deps.file_sha256(f) for f in files}
 
 
 def task_input_files(params: Mapping[str, Any], name: str, root: Path = REPO_ROOT) -> list[Path]:
