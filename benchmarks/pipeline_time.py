@@ -63,7 +63,7 @@ def report(record: dict, total_s: float, install_s: float, command: str, cmdline
     title = "The quick check from a clean clone" if quick else "The whole pipeline from a clean clone"
     lines = [header(title, cmdline),
              f"Command (the README's, run in a fresh clone of commit `{commit[:12]}`):", "", f"    {command}", "",
-             f"**Total: {total_s / 60:.1f} min wall** ({total_s:.0f} s): install {install_s:.0f} s, "
+             f"**Total: {total_s / 60:.1f} min wall** ({total_s:.0f} s): install and start {install_s:.0f} s, "
              f"`{QUICK_COMMAND if quick else MAIN_COMMAND}` {record['wall_s']:.0f} s, of which the closing "
              f"`dvc repro` (every stage restored from the run-cache, dvc.lock written) {record['final_dvc_repro_s']:.0f} s. "
              f"{len(stages)} stages on {record['workers']} worker(s) ({record['scheduler']}), {record['cpu_count']} "
@@ -101,12 +101,9 @@ def main(argv: list[str] | None = None) -> int:
         env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
                                       if not p.startswith(str(REPO)))  # not this checkout's virtual environment
         env["MMFP_POURING_DIR"] = pouring_dir()
-        install = command[: command.rindex("&&")].strip()
         print(f"clone: {clone}\ncommand: {command}", flush=True)
         t0 = time.perf_counter()
-        subprocess.run(["bash", "-c", install], cwd=clone, env=env, check=True)
-        install_s = time.perf_counter() - t0
-        run = subprocess.run(["bash", "-c", command], cwd=clone, env=env)
+        run = subprocess.run(["bash", "-c", command], cwd=clone, env=env)  # the whole command, once, as a user would
         total_s = time.perf_counter() - t0
         if run.returncode != 0:
             print(f"the main command failed (exit {run.returncode}) after {total_s:.0f} s; clone kept: {clone}")
@@ -114,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         ws = clone / ".cache" / "quick-check" if args.quick else clone
         record = json.loads((ws / "artifacts" / "pipeline" / "stages.json").read_text())
+        install_s = total_s - record["wall_s"]  # venv, pip install and the start of the command
         text = report(record, total_s, install_s, command, command_line("pipeline_time.py", argv), args.quick, commit)
         path = write_report("pipeline_quick" if args.quick else "pipeline", text)
         print(f"total {total_s / 60:.1f} min; wrote {path}")
