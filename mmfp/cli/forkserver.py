@@ -163,6 +163,7 @@ def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
         os.environ.pop(ENV, None)
         for sig in (signal.SIGCHLD, signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, signal.SIG_DFL)
+        _terminate_with_parent()
         _send(conn, {"pid": os.getpid()})
         from mmfp.cli import main
 
@@ -186,6 +187,18 @@ def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
         except OSError:
             pass
         os._exit(code)
+
+
+def _terminate_with_parent() -> None:
+    """SIGTERM this child when the server exits (Linux ``PR_SET_PDEATHSIG``): a stopped ``mmfp repro`` stops its
+    running stages too (each closes its MLflow run as KILLED and keeps its resume file)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
 
 
 CPU_LOG_ENV = "MMFP_CPU_LOG"
