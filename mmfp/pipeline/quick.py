@@ -22,6 +22,7 @@ from mmfp.pipeline import parallel
 QUICK_PROFILE = "quick"
 DEFAULT_WORKSPACE = Path(".cache") / "quick-check"
 KEPT = (".dvc/cache", ".dvc/tmp", "mlflow.db", "mlartifacts", ".cache")  # survive a refresh: DVC reruns only what changed
+REBUILT = ("metrics", "reports/tables", "reports/figures")  # copied results removed: the quick run writes its own
 
 
 def quick_params(raw: dict[str, Any], flags: list[str]) -> dict[str, Any]:
@@ -55,6 +56,8 @@ def prepare(root: Path, params: Any, workspace: Path) -> Path:
                 shutil.move(str(workspace / rel), str(keep / rel))
         shutil.rmtree(workspace)
     parallel.copy_workspace(root, workspace)
+    for rel in REBUILT:  # the workspace's committed results: the quick tables must hold the quick run's seeds only
+        shutil.rmtree(workspace / rel, ignore_errors=True)
     if keep.exists():
         for rel in KEPT:
             if (keep / rel).exists():

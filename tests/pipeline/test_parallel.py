@@ -190,6 +190,8 @@ def test_quick_check_leaves_the_workspace_alone(tmp_path):
     ws = repo / ".cache" / "quick-check"
     assert (ws / "dvc.lock").is_file() and (ws / "mlflow.db").is_file()
     assert yaml.safe_load((ws / "params.yaml").read_text())["profile"] == "quick"
+    seeds = {f.name for f in (ws / "metrics").rglob("*.json")}
+    assert seeds == {"seed0.json"}, seeds  # the quick run's seed only, not the repository's committed seeds
     after = {p: hashlib.sha256((repo / p).read_bytes()).hexdigest() for p in before}
     assert after == before
     assert not (repo / "dvc.lock").exists() and not (repo / "mlflow.db").exists()
