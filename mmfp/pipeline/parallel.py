@@ -72,14 +72,10 @@ class ReproResult:
 
 # ---- the stage graph ------------------------------------------------------------------------------------------
 
-def stage_graph(root: Path) -> dict[str, list[str]]:
-    """``{stage: [the stages it depends on]}`` of the workspace's ``dvc.yaml`` (matrix and foreach expanded)."""
-    return _graph_and_local(root)[0]
-
-
-def _graph_and_local(root: Path) -> tuple[dict[str, list[str]], set[str]]:
-    """The stage graph, and the stages DVC keeps out of its run-cache: those with an uncached output that is
-    neither a metric nor a plot (here the tables), so they are run by the closing ``dvc repro`` itself."""
+def stage_graph(root: Path) -> tuple[dict[str, list[str]], set[str]]:
+    """``{stage: [the stages it depends on]}`` of the workspace's ``dvc.yaml`` (matrix and foreach expanded), and
+    the stages DVC keeps out of its run-cache: those with an uncached output that is neither a metric nor a plot
+    (here the tables), so they are run by the closing ``dvc repro`` itself."""
     from dvc.repo import Repo
 
     with Repo(str(root)) as repo:
@@ -316,7 +312,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
 
     root = root.resolve()
     t_start = time.perf_counter()
-    graph, local = _graph_and_local(root)
+    graph, local = stage_graph(root)
     order = [s for s in stages_to_run(graph, changed_stages(root), targets) if s not in local]
     result = ReproResult()
     ctx = run_context(root, params)
