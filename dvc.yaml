@@ -1,5 +1,5 @@
-# The whole pipeline: resolve -> data -> text embeddings -> scorers -> motion manifolds -> methods -> evaluation
-# -> tables and figures. Every stage calls only the `mmfp` CLI. What it builds comes from params.yaml:
+# The whole pipeline: resolve -> data -> text encoders -> text embeddings -> scorers -> motion manifolds -> methods
+# -> evaluation -> tables and figures. Every stage calls only the `mmfp` CLI. What it builds comes from params.yaml:
 # `pipeline.tasks`, `pipeline.models` and `pipeline.latent_models` (TASK/METHOD entries; `mmfp pipeline check`
 # validates them) and `seeds`. Adding a task or a method is an edit of those lists, not of this file.
 #
@@ -38,12 +38,24 @@ stages:
       outs:
         - data/${item}
 
+  # the task's text encoder: Sentence-BERT fine-tuned on the task's training sentences (text.finetune), or a
+  # record that the frozen model is used; every later stage reads the task's texts through it
+  text_encoder:
+    foreach: ${pipeline.tasks}
+    do:
+      cmd: mmfp text finetune --task ${item} --no-progress --out artifacts/text/${item}/encoder
+      deps:
+        - artifacts/resolved/${item}/text_encoder.json
+      outs:
+        - artifacts/text/${item}/encoder
+
   embed:
     foreach: ${pipeline.tasks}
     do:
       cmd: mmfp embed --task ${item} --out artifacts/text/${item}/summary.json
       deps:
         - artifacts/resolved/${item}/embed.json
+        - artifacts/text/${item}/encoder
       outs:
         - artifacts/text/${item}/summary.json
 
@@ -84,6 +96,7 @@ stages:
       - artifacts/resolved/${item.model}.json
       - data/${item.model}/..
       - artifacts/text/${item.model}/../summary.json
+      - artifacts/text/${item.model}/../encoder
     outs:
       - artifacts/models/${item.model}/seed${item.seed}.pt
 
@@ -100,6 +113,7 @@ stages:
       - artifacts/resolved/${item.model}.json
       - artifacts/manifolds/${item.model}/../seed${item.seed}.pt
       - artifacts/text/${item.model}/../summary.json
+      - artifacts/text/${item.model}/../encoder
     outs:
       - artifacts/models/${item.model}/seed${item.seed}.pt
 
@@ -116,6 +130,7 @@ stages:
       - artifacts/resolved/${item.model}/../evaluate.json
       - artifacts/models/${item.model}/seed${item.seed}.pt
       - artifacts/classifiers/${item.model}/../scorer.pt
+      - artifacts/text/${item.model}/../encoder
     metrics: &evaluate_metrics  # in git (small): the tables can be rebuilt from a clone without the DVC cache
       - metrics/${item.model}/seed${item.seed}.json:
           cache: false
@@ -151,6 +166,7 @@ stages:
       deps:
         - artifacts/resolved/${item}/figures.json
         - artifacts/models/${item}
+        - artifacts/text/${item}/encoder
       # plots (images), not plain outs: in git (the README shows them) and still in DVC's run-cache, which keeps no
       # stage with plain uncached outs; `dvc plots show` renders them
       plots:

@@ -10,6 +10,8 @@ methods:
     # fewer solver steps: evaluation of the trajectory-space baselines (100 samples x 180 pouring texts through a
     # 512-wide net per step) is what the quick check spends most on
     "*": {steps: 300, ode_steps: 10, diffusion_steps: 20}
+text:
+  finetune: {max_steps: 20}   # a few steps of the text encoder's fine-tuning (the full run: 2 epochs)
 evaluation:
   n_samples: 10
   classifier: {steps: 300}

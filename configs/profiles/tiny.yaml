@@ -14,6 +14,8 @@ methods:
       decoder_hidden: [32]
       hidden: [32, 32]
       diffusion_steps: 10
+text:
+  finetune: {enabled: false}   # the fine-tuning has its own tests (tests/text/test_finetune.py)
 evaluation:
   n_samples: 8
   classifier: {steps: 20, n_test: 50}

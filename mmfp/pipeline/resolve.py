@@ -32,7 +32,7 @@ from mmfp.errors import MMFPError
 from mmfp.pipeline import code_deps
 
 # per-task stage files; a method may not take one of these names
-TASK_STAGES: tuple[str, ...] = ("data", "embed", "classifier", "manifold", "evaluate", "report", "figures")
+TASK_STAGES: tuple[str, ...] = ("data", "text_encoder", "embed", "classifier", "manifold", "evaluate", "report", "figures")
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,9 @@ class StageCode:
 
 STAGE_CODE: dict[str, StageCode] = {
     "data": StageCode("data", ("mmfp.tasks", "mmfp.tasks.export")),
-    "embed": StageCode("embed", ("mmfp.tasks", "mmfp.text.encoder")),
+    "text_encoder": StageCode("text", ("mmfp.tasks", "mmfp.pipeline.text_encoder", "mmfp.text.finetune",
+                                       "mmfp.text.encoder")),
+    "embed": StageCode("embed", ("mmfp.tasks", "mmfp.text.encoder", "mmfp.text.finetune")),
     "classifier": StageCode("classifier", ("mmfp.tasks", "mmfp.evaluation.classifiers")),
     "manifold": StageCode("train-manifold", ("mmfp.tasks", "mmfp.pipeline.runner")),
     "model": StageCode("train", ("mmfp.tasks", "mmfp.pipeline.runner")),
@@ -346,6 +348,8 @@ class Resolver:
         rows = task_methods(p, task)
         return {
             "data": self.blob("data", task, {"task": tcfg}),
+            "text_encoder": self.blob("text_encoder", task, {"task": tcfg, "text": _public(p, "text", {}),
+                                                             "threads": _public(p, "threads")}),
             "embed": self.blob("embed", task, {"task": tcfg, "text": _public(p, "text", {})}),
             "classifier": self.blob("classifier", task, {
                 "task": tcfg, "evaluation": {k: _public(p.get("evaluation", {}), k) for k in ("classifier", "classifier_dir")},

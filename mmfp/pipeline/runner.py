@@ -267,10 +267,15 @@ def resume_for(params: dict[str, Any], task: str, method: str, seed: int, stage_
     return Resume(root / task / f"{method}-seed{seed}-{stage_hash[:16]}.ckpt", every)
 
 
-def checkpoint_meta(task: str, method: str, seed: int, stage_hash: str) -> dict[str, Any]:
+def checkpoint_meta(task: str, method: str, seed: int, stage_hash: str,
+                    text_encoder: str | None = None) -> dict[str, Any]:
     """What a checkpoint says about itself. No MLflow run id: the file's bytes depend only on what was trained
-    (DVC compares them across runs and machines); :func:`checkpoint_run_id` finds the run from these fields."""
-    return {"task": task, "method": method, "seed": int(seed), "stage_hash": stage_hash}
+    (DVC compares them across runs and machines); :func:`checkpoint_run_id` finds the run from these fields.
+    ``text_encoder``: the identity of the text vectors it was trained on (:attr:`TextEncoder.identity`)."""
+    meta = {"task": task, "method": method, "seed": int(seed), "stage_hash": stage_hash}
+    if text_encoder is not None:
+        meta["text_encoder"] = text_encoder
+    return meta
 
 
 def checkpoint_run_id(params: dict[str, Any], model) -> str:
@@ -320,7 +325,7 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
     check_outputs(params, task, [out, manifold_path if manifold_path is not None and not Path(manifold_path).exists()
                                  else None])
     data = tasks.load(task, params)
-    encoder = TextEncoder.from_params(params)
+    encoder = TextEncoder.from_params(params, task)
     try:
         encoder.dim  # loads the text model (cached): a missing model fails here, not inside a run
     except MMFPError:
@@ -351,7 +356,7 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
         model = fit_method(params, method, data, encoder, seed, manifold,
                            logger=_mlflow_logger(params, active.info.run_id), progress=progress,
                            resume=_with_run(resume, active.info.run_id))
-        model.meta = checkpoint_meta(task, method, seed, stage_hash)
+        model.meta = checkpoint_meta(task, method, seed, stage_hash, text_encoder=encoder.identity)
         _log_checkpoint(mlflow, model, out)
         from mmfp.reporting.figures import training_figures
 
@@ -401,7 +406,12 @@ def load_model(params: dict[str, Any], task: str, method: str, run_id: str | Non
         path, label = tracking.download_checkpoint(params, rid), f"model/model.pt of run {rid}"
     data = data if data is not None else tasks.load(task, params)
     model = load_checkpoint(path, label, expect=expectation(data, method))
-    encoder = TextEncoder.from_params(params)
+    encoder = TextEncoder.from_params(params, data.name)
+    trained_on = (getattr(model, "meta", None) or {}).get("text_encoder")
+    if trained_on and trained_on != encoder.identity:
+        raise MMFPError(f"{label} was trained on the text vectors of {trained_on}, but this config gives "
+                        f"{encoder.identity}; use the text encoder it was trained with (text.model, text.finetune, "
+                        f"the {data.name} encoder folder) or retrain it")
     if int(model.spec.text_dim) != encoder.dim:
         raise MMFPError(f"{label} was trained on {model.spec.text_dim}-dim text vectors, but text.model "
                         f"{encoder.model_name} gives {encoder.dim}-dim ones; set text.model (--set text.model=...) to "

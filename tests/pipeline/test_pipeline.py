@@ -74,7 +74,8 @@ def test_dvc_lists_every_stage(tmp_path, params):
     assert r.returncode == 0, r.stderr
     names = set(r.stdout.split())
     tasks_, seeds = params["pipeline"]["tasks"], params["seeds"]
-    expected = {"resolve"} | {f"{s}@{t}" for s in ("data", "embed", "classifier", "report", "figures") for t in tasks_}
+    expected = {"resolve"} | {f"{s}@{t}" for s in ("data", "text_encoder", "embed", "classifier", "report", "figures")
+                                  for t in tasks_}
     expected |= {f"manifold@{t}-{s}" for t in tasks_ for s in seeds}
     for m in pipeline_models(params):
         train, evaluate = ("train_latent", "evaluate_latent") if m.latent else ("train", "evaluate")
@@ -213,6 +214,8 @@ def test_dvc_status_reports_the_stages_a_code_change_makes_stale(tmp_path):
     (tmp_path / "data/toy2d/demos.npz").write_text("stand-in")
     (tmp_path / "artifacts/text/toy2d").mkdir(parents=True)
     (tmp_path / "artifacts/text/toy2d/summary.json").write_text("{}")
+    (tmp_path / "artifacts/text/toy2d/encoder").mkdir()
+    (tmp_path / "artifacts/text/toy2d/encoder/encoder.json").write_text("{}")
     for method in ("ddpm", "tcvae"):
         (tmp_path / f"artifacts/models/toy2d/{method}").mkdir(parents=True)
         (tmp_path / f"artifacts/models/toy2d/{method}/seed0.pt").write_text(method)
