@@ -29,7 +29,8 @@ def test_training_calibrates_a_support_that_holds_the_training_texts(world):
     model = world["model"]
     assert model.support.fitted and model.support.anchors.shape == (5, model.config.text_dim)
     scores = model.text_ood_score([s for s in ("Go to the origin.", "Go to the origin via the left passage.")])
-    assert torch.all(scores == 0)  # a training text is its own anchor
+    # a training text is its own anchor (up to float rounding: the net's rows can depend on the batch's size)
+    assert torch.all(scores.abs() < 1e-5), scores
 
 
 def test_far_text_warns_records_its_score_and_is_projected(world, capsys, tmp_path):
