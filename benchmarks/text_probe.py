@@ -64,6 +64,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=None, help="also write the table (Markdown) here")
     ap.add_argument("--show-failures", action="store_true", help="list the held-out sentences the probe gets wrong")
+    ap.add_argument("--only-finetuned", action="store_true",
+                    help="probe only the tasks' fine-tuned encoders (text.finetune.dir/<task>/encoder)")
     ap.add_argument("--generated", type=int, default=None,
                     help="generated paraphrases per text (default: params.yaml's, and 0 for comparison)")
     args = ap.parse_args()
@@ -76,6 +78,8 @@ def main() -> int:
     runs = [(model, False) for model in models]
     if (encoder_dir(base_params, "toy2d").parent.parent).is_dir():
         runs.insert(1, (MINILM, True))
+    if args.only_finetuned:
+        runs = [(MINILM, True)]
     for model, finetuned in runs:
         name = f"{model}, fine-tuned per task" if finetuned else model
         for task in ("toy2d", "pouring", "waving"):
