@@ -30,7 +30,7 @@ def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = Non
     ``<text.finetune.dir>/<task>/encoder``); return the folder."""
     from mmfp import tasks
     from mmfp.pipeline import tracking
-    from mmfp.text.encoder import DEFAULT_MODEL, ENSEMBLE_SEPARATOR, TextEncoder
+    from mmfp.text.encoder import DEFAULT_MODEL, ENSEMBLE_SEPARATOR, load_fresh, resolve_model_path
     from mmfp.text.finetune import (FinetuneConfig, encoder_dir, finetune, label_sets, labelled_sentences,
                                     read_record, write_encoder)
 
@@ -48,10 +48,7 @@ def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = Non
         raise MMFPError(f"text.model {model_name!r} is an ensemble, which is not fine-tuned; set "
                         "text.finetune.enabled=false or a single text.model")
     labels = label_sets(data)
-    base = TextEncoder(model=model_name)
-    import copy
-
-    model = copy.deepcopy(base.model)  # the cached base model stays as it is
+    model = load_fresh(resolve_model_path(model_name))  # fine-tuned in place; a cached base model stays as it is
     h = params_hash({"task": data.task.config(), "text": params.get("text", {}), "sentences": record["sentences_sha256"]})
     n_steps = cfg.steps(len(sentences))
     with tracking.run(params, data.name, "text_encoder", cfg.seed, "text_encoder", h):

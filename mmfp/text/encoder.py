@@ -46,15 +46,12 @@ def resolve_model_path(model: str) -> str:
 def _load_model(path: str, weights_dir: str | None = None, weights_sha256: str | None = None):  # -> SentenceTransformer
     """The model at ``path``; with ``weights_dir``, its transformer's weights replaced by the fine-tuned ones there
     (checked against ``weights_sha256``)."""
-    model = _load_base(path)
     if weights_dir is None:
-        return model
-    import copy
-
+        return _load_base(path)
     from mmfp.text.finetune import load_weights
 
     state = load_weights(Path(weights_dir), str(weights_sha256))
-    tuned = copy.deepcopy(model)
+    tuned = load_fresh(path)  # changed in place: the cached base model stays as it is
     try:
         tuned[0].auto_model.load_state_dict(state, strict=True)
     except RuntimeError as exc:
@@ -62,6 +59,11 @@ def _load_model(path: str, weights_dir: str | None = None, weights_sha256: str |
                         "rebuild them with `mmfp text finetune --task TASK`") from None
     tuned.eval()
     return tuned
+
+
+def load_fresh(path: str):  # -> SentenceTransformer
+    """A new, uncached instance of the model at ``path`` (to fine-tune or to change in place)."""
+    return _load_base.__wrapped__(path)
 
 
 @lru_cache(maxsize=4)
