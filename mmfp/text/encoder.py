@@ -126,7 +126,8 @@ def warn_if_truncated(tokenizer, limit: int, text: str) -> bool:
 
 
 class TextEncoder:
-    """Frozen Sentence-BERT encoder: ``encode(texts) -> (len(texts), dim)`` float32 tensor."""
+    """Sentence-BERT encoder (frozen, or with a task's fine-tuned weights): ``encode(texts) -> (len(texts), dim)``
+    float32 tensor."""
 
     def __init__(self, model: str = DEFAULT_MODEL, cache_dir: str | Path | None = None, batch_size: int = 64,
                  finetuned: str | Path | None = None) -> None:
