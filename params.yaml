@@ -169,6 +169,11 @@ manifold:
     mixup_high: 1.4
     n_mixup: 64
     input_noise: 0.0
+    # beyond the paper: the decoder ends in a fixed low-pass layer, the first n_basis DCT cosines over the horizon
+    # per coordinate (mmfp/core/nets.py TemporalBasis), so decoded trajectories carry no step-to-step jitter.
+    # 64 cosines keep the demonstrations (projection error below the autoencoder's own); "none": the paper's decoder
+    decoder_basis: dct
+    n_basis: 64
     steps: 3000
     steps_per_epoch: 100
     lr: 1.0e-3

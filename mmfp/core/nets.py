@@ -61,3 +61,39 @@ class DenselyConditionedMLP(nn.Module):
         for layer in self.layers:
             h = self.act(layer(torch.cat([h, c], dim=-1)))
         return self.out(torch.cat([h, c], dim=-1))
+
+
+def dct_basis(T: int, K: int) -> torch.Tensor:
+    """The first K orthonormal DCT-II vectors over T steps, as columns: (T, K), B^T B = I_K.
+
+    B[t, 0] = sqrt(1/T), B[t, k] = sqrt(2/T) cos(pi k (t + 1/2) / T): column k oscillates k/2 times over the horizon.
+    """
+    if not 1 <= K <= T:
+        raise ValueError(f"a DCT basis over {T} steps has 1 to {T} vectors, not {K}")
+    t = (torch.arange(T, dtype=torch.float64) + 0.5) / T
+    k = torch.arange(K, dtype=torch.float64)
+    basis = torch.cos(torch.pi * t[:, None] * k[None, :]) * (2.0 / T) ** 0.5
+    basis[:, 0] = (1.0 / T) ** 0.5
+    return basis.float()
+
+
+class TemporalBasis(nn.Module):
+    """A fixed low-pass output layer: K coefficients per channel -> T time steps, by the first K DCT vectors.
+
+    (N, K * s) coefficients, laid out (K, s) -> (N, T * s) flat coordinates, laid out (T, s):
+    v[n, t, j] = sum_k B[t, k] c[n, k, j]. Every output is a sum of the K slowest cosines over the horizon, so a
+    network ending in this layer cannot put energy above frequency K / 2T into the trajectory (no step-to-step
+    jitter), whatever its input. The basis is a buffer rebuilt from (T, K), so it is not part of the state dict.
+    """
+
+    def __init__(self, T: int, K: int, channels: int) -> None:
+        super().__init__()
+        self.T, self.K, self.channels = int(T), int(K), int(channels)
+        self.register_buffer("basis", dct_basis(self.T, self.K), persistent=False)
+
+    def forward(self, coefficients: torch.Tensor) -> torch.Tensor:
+        c = coefficients.reshape(coefficients.shape[0], self.K, self.channels)
+        return torch.matmul(self.basis, c).reshape(coefficients.shape[0], self.T * self.channels)
+
+    def extra_repr(self) -> str:
+        return f"T={self.T}, K={self.K}, channels={self.channels}"

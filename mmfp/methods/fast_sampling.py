@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from mmfp.core import noise
+from mmfp.core.nets import TemporalBasis
 from mmfp.core.packed import PackedLinear, bf16_matmul_supported, fast_elu, pack_linear_layers
 from mmfp.methods.solvers import ODESolver
 from mmfp.text.encoder import check_text
@@ -126,7 +127,10 @@ class FastSampler:
         self._w_tau = first.weight[:, self.m : self.m + p]  # (H, p)
         self._w_time = first.weight[:, self.m + p :]  # (H, 1 + 2F)
         self._freqs = v.freqs
-        self._dec_layers: list = _linear_layers(model.manifold.decoder)
+        decoder = model.manifold.decoder
+        # a low-pass decoder (manifold.decoder_basis) is an mlp followed by a fixed TemporalBasis
+        self._dec_basis: TemporalBasis | None = decoder[-1] if isinstance(decoder[-1], TemporalBasis) else None
+        self._dec_layers: list = _linear_layers(decoder[0] if self._dec_basis is not None else decoder)
         if self.ode_dtype != torch.float32:  # the velocity net's products in bfloat16, weights packed once
             self._w_z_packed = PackedLinear(first.weight[:, : self.m], None, self.ode_dtype)
             self._v_tail_packed = [PackedLinear.from_linear(layer, self.ode_dtype) for layer in self._v_layers[1:]]
@@ -199,6 +203,8 @@ class FastSampler:
         with torch.inference_mode():
             layers = self._dec_layers
             flat = _mlp_tail(torch.addmm(layers[0].bias, z, layers[0].weight.t()), layers[1:])
+            if self._dec_basis is not None:
+                flat = self._dec_basis(flat)
             coords = self.coords
             if coords.space != "SE3":
                 return flat.reshape(z.shape[0], coords.T, coords.step_dim) * coords.scale + coords.mean

@@ -6,6 +6,11 @@ with E(f)(z) = sum_t |f^{t+1}(z) - f^t(z)|^2 taken at extrapolated mix-ups
 z = a g(x_i) + (1 - a) g(x_j), a ~ U[a_low, a_high]. d^2 and E use the protocol metric
 (SE(3): 20 |log(R^T R')|^2 + |p - p'|^2 per step; R^n: squared error).
 
+Beyond the paper, ``decoder_basis: dct`` ends the decoder in a fixed low-pass layer
+(:class:`mmfp.core.nets.TemporalBasis`): the last Linear gives K coefficients per coordinate and the trajectory is
+their sum of the K slowest DCT cosines over the horizon. E penalises roughness only where it is evaluated (the
+mix-ups); the basis rules out step-to-step jitter for every latent code, including the flow's samples.
+
 Per step the demonstrations' coordinates are reused (``TrajectoryCoordinates.cached_data``), the codes and the
 mix-ups are decoded in one pass, and d^2 and E are taken on the decoder's flat output without assembling poses
 (``TrajectoryCoordinates.flat_distance_sq`` / ``flat_smoothness_energy``): the same loss up to float rounding.
@@ -17,9 +22,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+from torch import nn
 
 from mmfp.methods.base import LossModule, MethodConfig, TaskSpec
-from mmfp.core.nets import mlp
+from mmfp.core.nets import TemporalBasis, mlp
 from mmfp.core.representation import TrajectoryCoordinates
 
 
@@ -34,6 +40,8 @@ class ManifoldConfig(MethodConfig):
     mixup_high: float = 1.4
     n_mixup: int = 64
     input_noise: float = 0.0  # Gaussian noise on normalised encoder inputs (denoising), 0 = off
+    decoder_basis: str = "none"  # "dct": the decoder's output is spanned by the first n_basis DCT vectors in time
+    n_basis: int = 64  # K of decoder_basis (capped at the task's horizon T)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -45,6 +53,10 @@ class ManifoldConfig(MethodConfig):
             raise MMFPError("manifold.eta and manifold.delta must be >= 0")
         if not self.mixup_low < self.mixup_high:
             raise MMFPError("manifold.mixup_low must be < mixup_high")
+        if self.decoder_basis not in ("none", "dct"):
+            raise MMFPError(f"manifold.decoder_basis must be 'none' or 'dct', not {self.decoder_basis!r}")
+        if self.n_basis < 1:
+            raise MMFPError(f"manifold.n_basis must be >= 1, not {self.n_basis}")
 
 
 class MotionManifold(LossModule):
@@ -58,7 +70,12 @@ class MotionManifold(LossModule):
         self.coords = TrajectoryCoordinates(spec.space, spec.T, spec.q_shape)
         D = self.coords.dim
         self.encoder = mlp(D, config.encoder_hidden, config.latent_dim)
-        self.decoder = mlp(config.latent_dim, config.decoder_hidden, D)
+        if config.decoder_basis == "dct":
+            K = min(int(config.n_basis), spec.T)
+            basis = TemporalBasis(spec.T, K, self.coords.step_dim)
+            self.decoder = nn.Sequential(mlp(config.latent_dim, config.decoder_hidden, K * self.coords.step_dim), basis)
+        else:
+            self.decoder = mlp(config.latent_dim, config.decoder_hidden, D)
         self.params_hash = ""  # set by the runner: which task/params/seed this manifold was trained for
 
     def extra_state(self) -> dict[str, Any]:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import copy
 import pytest
 import torch
 
 from mmfp import tasks
 from mmfp.methods.fast_sampling import FastSampler, so3_exp_elementwise
+from mmfp.config import apply_overrides
 from mmfp.core.geometry import so3_exp
+from mmfp.core.nets import TemporalBasis
 from mmfp.pipeline.runner import fit_manifold, fit_method
 
 
@@ -20,10 +23,14 @@ def test_elementwise_rodrigues_matches_matrix_form():
 
 
 @pytest.mark.parametrize("task", ["toy2d", "pouring"])
-@pytest.mark.parametrize("solver", ["midpoint", "euler", "rk4"])
-def test_fast_path_equals_model_sample(tiny, encoder, task, solver):
+@pytest.mark.parametrize("solver, decoder_basis", [("midpoint", "dct"), ("euler", "dct"), ("rk4", "dct"),
+                                                   ("midpoint", "none")])
+def test_fast_path_equals_model_sample(tiny, encoder, task, solver, decoder_basis):
     data = tasks.load(task, tiny)
-    manifold = fit_manifold(tiny, data, seed=0, progress=False)
+    params = copy.deepcopy(tiny)
+    apply_overrides(params, [f"manifold.default.decoder_basis={decoder_basis}"], "test")
+    manifold = fit_manifold(params, data, seed=0, progress=False)
+    assert isinstance(manifold.decoder[-1], TemporalBasis) == (decoder_basis == "dct")
     model = fit_method(tiny, "mmfp", data, encoder, seed=0, manifold=manifold, progress=False)
     model.flow.cfg.solver = solver
     texts = [data.texts[0].text, "a sentence the model never saw"]

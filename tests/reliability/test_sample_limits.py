@@ -128,7 +128,8 @@ def _nan_checkpoint(world, path: Path) -> Path:
 
     model = load_checkpoint(world["model"])
     with torch.no_grad():
-        model.manifold.decoder[-1].bias[0] = float("nan")
+        last = [m for m in model.manifold.decoder.modules() if isinstance(m, torch.nn.Linear)][-1]
+        last.bias[0] = float("nan")
     return model.save(path)  # a valid checksum: the weights are as saved, they are just broken
 
 
