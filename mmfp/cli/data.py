@@ -72,7 +72,7 @@ def cmd_embed(args: argparse.Namespace) -> int:
     data = tasks.load(tasks.check_task_name(args.task, params), params)
     texts = [s.text for s in data.texts]
     texts += [p for t in texts for p in data.training_paraphrases(t)] + [p for t in texts for p in data.paraphrases_heldout[t]]
-    enc = TextEncoder.from_params(params, data.name)
+    enc = TextEncoder.from_params(params, data.name, data)
     vecs = enc.encode(texts)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

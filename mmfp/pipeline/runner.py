@@ -325,7 +325,7 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
     check_outputs(params, task, [out, manifold_path if manifold_path is not None and not Path(manifold_path).exists()
                                  else None])
     data = tasks.load(task, params)
-    encoder = TextEncoder.from_params(params, task)
+    encoder = TextEncoder.from_params(params, task, data)
     try:
         encoder.dim  # loads the text model (cached): a missing model fails here, not inside a run
     except MMFPError:
@@ -406,7 +406,7 @@ def load_model(params: dict[str, Any], task: str, method: str, run_id: str | Non
         path, label = tracking.download_checkpoint(params, rid), f"model/model.pt of run {rid}"
     data = data if data is not None else tasks.load(task, params)
     model = load_checkpoint(path, label, expect=expectation(data, method))
-    encoder = TextEncoder.from_params(params, data.name)
+    encoder = TextEncoder.from_params(params, data.name, data)
     trained_on = (getattr(model, "meta", None) or {}).get("text_encoder")
     if trained_on and trained_on != encoder.identity:
         raise MMFPError(f"{label} was trained on the text vectors of {trained_on}, but this config gives "

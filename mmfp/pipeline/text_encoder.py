@@ -7,7 +7,6 @@ holds no timings: those go to MLflow)."""
 
 from __future__ import annotations
 
-import hashlib
 import time
 from pathlib import Path
 from typing import Any
@@ -18,13 +17,6 @@ from mmfp.errors import MMFPError
 RECORD_VERSION = 1
 
 
-def sentences_sha256(sentences: list[tuple[str, dict[str, str]]]) -> str:
-    h = hashlib.sha256()
-    for text, attrs in sentences:
-        h.update(text.encode("utf-8") + b"\x00" + repr(sorted(attrs.items())).encode("utf-8") + b"\x01")
-    return h.hexdigest()
-
-
 def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = None, progress: bool = True) -> Path:
     """Fine-tune (or record the frozen base model) for ``task`` into ``out`` (default
     ``<text.finetune.dir>/<task>/encoder``); return the folder."""
@@ -32,6 +24,7 @@ def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = Non
     from mmfp.pipeline import tracking
     from mmfp.text.encoder import DEFAULT_MODEL, ENSEMBLE_SEPARATOR, load_fresh, resolve_model_path
     from mmfp.text.finetune import (FinetuneConfig, encoder_dir, finetune, label_sets, labelled_sentences,
+                                    sentences_sha256,
                                     read_record, write_encoder)
 
     cfg = FinetuneConfig.from_params(params)

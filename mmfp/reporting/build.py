@@ -62,7 +62,7 @@ def build_figures(params: Any, task_name: str, models_dir: Path, out: Path, seed
     files = sorted(Path(models_dir).glob(f"*/seed{seed}.pt"))
     if not files:
         raise MMFPError(f"no checkpoints {models_dir}/<method>/seed{seed}.pt; train first (dvc repro)")
-    enc = TextEncoder.from_params(params, data.name)
+    enc = TextEncoder.from_params(params, data.name, data)
     models = {f.parent.name: load_checkpoint(f).attach_text_encoder(enc) for f in files}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,7 @@ import unicodedata
 import warnings
 from functools import lru_cache
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -159,13 +159,15 @@ class TextEncoder:
         self._warned: set[str] = set()  # texts checked for truncation (warned once each)
 
     @classmethod
-    def from_params(cls, params: dict, task: str | None = None) -> "TextEncoder | EnsembleEncoder":
+    def from_params(cls, params: dict, task: str | None = None, data: Any = None) -> "TextEncoder | EnsembleEncoder":
         """The encoder of ``text.model`` for ``task``: one model, or ``A+B`` (an :class:`EnsembleEncoder` of
         both); with ``text.finetune.enabled`` and a task, the base model with that task's fine-tuned weights
         (``<text.finetune.dir>/<task>/encoder``, built by ``mmfp text finetune``). Without a task: the base model.
+        ``data`` (the task's :class:`TaskData`, where the caller has it): the encoder must have been fine-tuned on its
+        current training sentences (:func:`mmfp.text.finetune.check_sentences`).
         ``$MMFP_TEXT_CACHE`` replaces ``text.cache_dir`` (a cache: the vectors are the same wherever it is)."""
         from mmfp.config import resolve_path
-        from mmfp.text.finetune import FinetuneConfig, encoder_dir, read_record
+        from mmfp.text.finetune import FinetuneConfig, check_sentences, encoder_dir, read_record
 
         cfg = params.get("text", {})
         cache = os.environ.get("MMFP_TEXT_CACHE") or cfg.get("cache_dir")
@@ -192,6 +194,8 @@ class TextEncoder:
         if record.get("config") != tune.training() or record.get("base_model") != model:
             raise MMFPError(f"the text encoder in {folder} was built with other settings than text.model / "
                             f"text.finetune; rebuild it with `mmfp text finetune --task {task}` (or `dvc repro`)")
+        if data is not None:
+            check_sentences(record, folder, data)
         return cls(model=model, finetuned=folder, **kwargs)
 
     @property

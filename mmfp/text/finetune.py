@@ -131,6 +131,24 @@ def labelled_sentences(data) -> list[tuple[str, dict[str, str]]]:
     return out
 
 
+def sentences_sha256(sentences: Sequence[tuple[str, dict[str, str]]]) -> str:
+    """SHA-256 of labelled sentences (text and sorted attributes, in order): what an encoder record says it saw."""
+    h = hashlib.sha256()
+    for text, attrs in sentences:
+        h.update(text.encode("utf-8") + b"\x00" + repr(sorted(attrs.items())).encode("utf-8") + b"\x01")
+    return h.hexdigest()
+
+
+def check_sentences(record: Mapping[str, Any], folder: Path, data) -> None:
+    """Refuse an encoder fine-tuned on other sentences than ``data``'s (the task's texts, paraphrases or phrasebook
+    changed since it was built): the one-line error names the rebuild command."""
+    expected = record.get("sentences_sha256")
+    if expected and expected != sentences_sha256(labelled_sentences(data)):
+        raise MMFPError(f"the text encoder in {folder} was fine-tuned on other sentences than {data.name}'s current "
+                        f"texts and paraphrases (the task's text data or phrasebook changed); rebuild it with "
+                        f"`mmfp text finetune --task {data.name}` (or `dvc repro text_encoder@{data.name}`)")
+
+
 def label_sets(data) -> dict[str, list[str]]:
     """Attribute -> its values and ``"none"``, in the task's order."""
     return {a: [str(v) for v in values] + [NONE_VALUE] for a, values in data.attribute_values.items()}

@@ -105,7 +105,7 @@ def run_trial(defn: StudyDefinition, base: Params, trial, parent_run_id: str | N
     params = trial_params(defn, base, values, overrides)
     data = tasks.load(defn.task, params)
     train, val_texts = validation_split(data, defn.val_fraction)
-    encoder = TextEncoder.from_params(params, defn.task)
+    encoder = TextEncoder.from_params(params, defn.task, data)
     with tracking.run(params, defn.task, defn.method, defn.seed, "study-trial", params_hash(values),
                       extra_tags={"study": defn.name, "trial": str(trial.number)}, parent_run_id=parent_run_id) as active:
         import mlflow

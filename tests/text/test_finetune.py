@@ -106,6 +106,21 @@ def test_an_encoder_built_with_other_settings_is_refused(tuned, tmp_path):
         TextEncoder.from_params(other, "toy2d")
 
 
+def test_an_encoder_fine_tuned_on_other_sentences_is_refused(tuned):
+    import dataclasses
+
+    from mmfp import tasks
+
+    params, folder = tuned
+    toy2d = tasks.load("toy2d", params)
+    assert TextEncoder.from_params(params, "toy2d", toy2d).weights_dir == str(folder.resolve())  # the same sentences
+    spec = toy2d.texts[0]
+    changed = dataclasses.replace(toy2d, paraphrases_train={**toy2d.paraphrases_train,
+                                                            spec.text: ["a new paraphrase", *toy2d.paraphrases_train[spec.text]]})
+    with pytest.raises(MMFPError, match=r"other sentences than toy2d.s current .*`mmfp text finetune --task toy2d`"):
+        TextEncoder.from_params(params, "toy2d", changed)
+
+
 def test_damaged_weights_are_refused(tuned, tmp_path):
     import shutil
 
