@@ -41,7 +41,8 @@ def plot_samples(data: TaskData, texts: Sequence[str], samples: torch.Tensor, ou
     k = len(texts)
     cols = min(k, 4)
     rows = int(np.ceil(k / cols))
-    fig = plt.figure(figsize=(4.2 * cols, 4.0 * rows))
+    # constrained layout keeps a long, wrapped text title clear of the figure title above it
+    fig = plt.figure(figsize=(4.2 * cols, 4.0 * rows), layout="constrained")
     for i, text in enumerate(texts):
         ax = _new_axis(fig, rows, cols, i + 1, data)
         try:
