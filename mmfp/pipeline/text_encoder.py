@@ -17,9 +17,11 @@ from mmfp.errors import MMFPError
 RECORD_VERSION = 1
 
 
-def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = None, progress: bool = True) -> Path:
+def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = None, progress: bool = True,
+                       data: Any = None) -> Path:
     """Fine-tune (or record the frozen base model) for ``task`` into ``out`` (default
-    ``<text.finetune.dir>/<task>/encoder``); return the folder."""
+    ``<text.finetune.dir>/<task>/encoder``); return the folder. ``data``: the task's sentences to train on (a
+    :class:`TaskData`, e.g. a study's training split); default: the whole task."""
     from mmfp import tasks
     from mmfp.pipeline import tracking
     from mmfp.text.encoder import DEFAULT_MODEL, ENSEMBLE_SEPARATOR, load_fresh, resolve_model_path
@@ -30,7 +32,7 @@ def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = Non
     cfg = FinetuneConfig.from_params(params)
     model_name = str(params.get("text", {}).get("model", DEFAULT_MODEL))
     out = Path(out) if out is not None else encoder_dir(params, task)
-    data = tasks.load(task, params)
+    data = data if data is not None else tasks.load(task, params)
     sentences = labelled_sentences(data)
     record: dict[str, Any] = {"version": RECORD_VERSION, "task": data.name, "base_model": model_name,
                               "config": cfg.training(), "finetuned": bool(cfg.enabled),
@@ -76,3 +78,32 @@ def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = Non
         folder = write_encoder(out, record, result.state_dict)
         mlflow.set_tag("weights_sha256", read_record(folder)["weights_sha256"])
         return folder
+
+
+def study_text_encoder(params: dict[str, Any], train: Any):
+    """The text encoder of a study's trials: with ``text.finetune.enabled``, one fine-tuned on the trials' training
+    split ``train`` only (a :class:`TaskData` without the validation paraphrases), so that the trials' validation
+    texts are as new to the encoder as to the model. Built once per split under
+    ``<text.finetune.dir>/<task>/study-<sha16 of its sentences>/encoder`` (under a file lock: a study's workers share
+    it) and reused by every trial. Otherwise the task's encoder, as in the pipeline."""
+    import fcntl
+
+    from mmfp.text.encoder import ENSEMBLE_SEPARATOR, TextEncoder
+    from mmfp.text.finetune import FinetuneConfig, encoder_dir, labelled_sentences, read_record, sentences_sha256
+
+    cfg = FinetuneConfig.from_params(params)
+    model_name = str(params.get("text", {}).get("model", ""))
+    if not cfg.enabled or ENSEMBLE_SEPARATOR in model_name:
+        return TextEncoder.from_params(params, train.name)
+    digest = sentences_sha256(labelled_sentences(train))[:16]
+    folder = encoder_dir(params, train.name).parent / f"study-{digest}" / "encoder"
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.parent / "build.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            current = (folder / "encoder.json").is_file() and read_record(folder).get("config") == cfg.training()
+            if not current:
+                build_text_encoder(params, train.name, out=folder, progress=False, data=train)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return TextEncoder.from_params(params, train.name, train, folder=folder)

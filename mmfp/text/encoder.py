@@ -159,12 +159,14 @@ class TextEncoder:
         self._warned: set[str] = set()  # texts checked for truncation (warned once each)
 
     @classmethod
-    def from_params(cls, params: dict, task: str | None = None, data: Any = None) -> "TextEncoder | EnsembleEncoder":
+    def from_params(cls, params: dict, task: str | None = None, data: Any = None,
+                    folder: str | Path | None = None) -> "TextEncoder | EnsembleEncoder":
         """The encoder of ``text.model`` for ``task``: one model, or ``A+B`` (an :class:`EnsembleEncoder` of
         both); with ``text.finetune.enabled`` and a task, the base model with that task's fine-tuned weights
         (``<text.finetune.dir>/<task>/encoder``, built by ``mmfp text finetune``). Without a task: the base model.
         ``data`` (the task's :class:`TaskData`, where the caller has it): the encoder must have been fine-tuned on its
-        current training sentences (:func:`mmfp.text.finetune.check_sentences`).
+        current training sentences (:func:`mmfp.text.finetune.check_sentences`). ``folder``: another encoder folder
+        for the task than the pipeline's (a study's, :func:`mmfp.pipeline.text_encoder.study_text_encoder`).
         ``$MMFP_TEXT_CACHE`` replaces ``text.cache_dir`` (a cache: the vectors are the same wherever it is)."""
         from mmfp.config import resolve_path
         from mmfp.text.finetune import FinetuneConfig, check_sentences, encoder_dir, read_record
@@ -185,7 +187,7 @@ class TextEncoder:
             return EnsembleEncoder([cls(model=m, **kwargs) for m in names])
         if not tune.enabled or task is None:
             return cls(model=model, **kwargs)
-        folder = encoder_dir(params, task)
+        folder = Path(folder) if folder is not None else encoder_dir(params, task)
         if not (folder / "encoder.json").is_file():
             raise MMFPError(f"text.finetune is on, but there is no fine-tuned text encoder for {task} in {folder}; "
                             f"build it with `mmfp text finetune --task {task}` (or `dvc repro text_encoder@{task}`), "

@@ -1,7 +1,8 @@
 """One trial: its params, its training, its score.
 
 A trial trains on the task with part of the training paraphrases held back, and scores *validation texts*
-(those held-back paraphrases; never the held-out paraphrases of robust MMD): objective = mean validation MMD
+(those held-back paraphrases; never the held-out paraphrases of robust MMD). With ``text.finetune`` on, the trials'
+text encoder is fine-tuned on the same training split (once per study), so the validation texts are new to it too: objective = mean validation MMD
 over levels + (1 - mean accuracy) + jerk_weight x log10(jerk of the samples / jerk of the demonstrations), to be
 minimised (a documented scalarisation: the first two terms are in [0, 2] and of equal weight; the smoothness term
 keeps a study from trading smooth motions for accuracy, which the first studies without it did). Each trial is a
@@ -98,14 +99,14 @@ def run_trial(defn: StudyDefinition, base: Params, trial, parent_run_id: str | N
     from mmfp.methods.registry import get_method
     from mmfp.pipeline import tracking
     from mmfp.pipeline.runner import _mlflow_logger, fit_manifold, fit_method
-    from mmfp.text.encoder import TextEncoder
+    from mmfp.pipeline.text_encoder import study_text_encoder
 
     trial.set_user_attr("worker", worker_id())
     values = defn.suggest(trial)
     params = trial_params(defn, base, values, overrides)
     data = tasks.load(defn.task, params)
     train, val_texts = validation_split(data, defn.val_fraction)
-    encoder = TextEncoder.from_params(params, defn.task, data)
+    encoder = study_text_encoder(params, train)  # fine-tuned without the validation paraphrases
     with tracking.run(params, defn.task, defn.method, defn.seed, "study-trial", params_hash(values),
                       extra_tags={"study": defn.name, "trial": str(trial.number)}, parent_run_id=parent_run_id) as active:
         import mlflow
