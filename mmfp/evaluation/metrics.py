@@ -19,16 +19,19 @@ def pairwise_distance_sq(x: torch.Tensor, y: torch.Tensor, space: str) -> torch.
         a, b = x.reshape(x.shape[0], -1), y.reshape(y.shape[0], -1)
         d = (a * a).sum(-1)[:, None] + (b * b).sum(-1)[None, :] - 2.0 * a @ b.T
         return d.clamp_min(0.0) / T
-    # tr(Rx^T Ry) is the dot product of the flattened rotations: one batched matmul over time.
-    # theta = acos((tr - 1) / 2) in float64 is accurate to ~1e-8 rad even for tiny angles.
+    # Positions: the time-mean of |p_t - p'_t|^2 is the R^n distance of the flattened positions (one matmul, no
+    # (T, N, M) array). Rotations: tr(Rx^T Ry) is the dot product of the flattened rotations, so theta_t =
+    # acos((tr - 1) / 2) for every pair and step is one batched matmul over time, then in-place elementwise passes;
+    # in float64 acos is accurate to ~1e-8 rad even for tiny angles.
     T = x.shape[1]
+    px, py = x[..., :3, 3].reshape(x.shape[0], T * 3), y[..., :3, 3].reshape(y.shape[0], T * 3)
+    pos = ((px * px).sum(-1)[:, None] + (py * py).sum(-1)[None, :] - 2.0 * px @ py.T).clamp_min(0.0) / T
     rx = x[..., :3, :3].reshape(x.shape[0], T, 9).transpose(0, 1)  # (T, N, 9)
     ry = y[..., :3, :3].reshape(y.shape[0], T, 9).transpose(0, 1)  # (T, M, 9)
-    cos = ((rx @ ry.transpose(1, 2) - 1.0) / 2.0).clamp(-1.0, 1.0)  # (T, N, M)
-    rot = torch.arccos(cos) ** 2
-    px, py = x[..., :3, 3].transpose(0, 1), y[..., :3, 3].transpose(0, 1)  # (T, N, 3), (T, M, 3)
-    pos = ((px * px).sum(-1)[:, :, None] + (py * py).sum(-1)[:, None, :] - 2.0 * px @ py.transpose(1, 2)).clamp_min(0)
-    return (ROTATION_WEIGHT * rot + pos).mean(0)
+    half = torch.full((1, 1, 1), -0.5, dtype=torch.float64)
+    theta = torch.baddbmm(half, rx, ry.transpose(1, 2), alpha=0.5).clamp_(-1.0, 1.0).arccos_()  # (T, N, M)
+    rot = theta.mul_(theta).mean(0)
+    return rot.mul_(ROTATION_WEIGHT).add_(pos)
 
 
 def bandwidth(demos: torch.Tensor, space: str) -> float:
