@@ -26,8 +26,7 @@ def build_text_encoder(params: dict[str, Any], task: str, out: Path | None = Non
     from mmfp.pipeline import tracking
     from mmfp.text.encoder import DEFAULT_MODEL, ENSEMBLE_SEPARATOR, load_fresh, resolve_model_path
     from mmfp.text.finetune import (FinetuneConfig, encoder_dir, finetune, label_sets, labelled_sentences,
-                                    sentences_sha256,
-                                    read_record, write_encoder)
+                                    read_record, sentences_sha256, write_encoder)
 
     cfg = FinetuneConfig.from_params(params)
     model_name = str(params.get("text", {}).get("model", DEFAULT_MODEL))
