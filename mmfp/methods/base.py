@@ -102,10 +102,25 @@ class LossModule(L.LightningModule):
         loss, logs = self.compute_loss(batch)
         if not torch.isfinite(loss):
             raise FloatingPointError(f"{self.name}: non-finite training loss at step {self.global_step}")
-        self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=False, batch_size=1)
-        for k, v in logs.items():
-            self.log(f"train/{k}", v, on_step=True, on_epoch=False, batch_size=1)
+        if self._logger_writes_this_step():
+            self.log("train/loss", loss, prog_bar=True, on_step=True, on_epoch=False, batch_size=1)
+            for k, v in logs.items():
+                self.log(f"train/{k}", v, on_step=True, on_epoch=False, batch_size=1)
         return loss
+
+    def _logger_writes_this_step(self) -> bool:
+        """Whether Lightning's logger connector writes the step's metrics (every ``log_every_n_steps`` steps).
+
+        ``self.log`` costs 1-2 ms a call on the CPU whether or not the value is written, up to a third of a
+        small net's step, so per-step values are logged only on the steps the logger writes; the logged curves
+        are the same. Outside a trainer (a direct call): always."""
+        trainer = self._trainer
+        if trainer is None:
+            return True
+        try:
+            return bool(trainer._logger_connector.should_update_logs)
+        except AttributeError:  # another Lightning version's internals: log every step, as before
+            return True
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         gen = torch.Generator().manual_seed(1234)

@@ -48,15 +48,25 @@ class MMFP(MotionMethod):
             z = self.manifold.encode(data["x"])
             self.z_mean.copy_(z.mean(0))
             self.z_std.copy_(z.std(0).clamp_min(1e-4))
+        self._codes_cache = None
 
     def train(self, mode: bool = True):
         super().train(mode)
         self.manifold.eval()  # frozen stage 1
+        self._codes_cache = None  # recomputed after any change of mode (weights may have been loaded)
         return self
 
     def normalised_codes(self, x: torch.Tensor) -> torch.Tensor:
+        """(N, T, *Q) -> (N, m) normalised codes of the frozen manifold. The training batch is the same tensor at
+        every step, so its codes are computed once and reused (the manifold and z_mean / z_std are fixed after
+        ``setup_data``); another tensor, or one changed in place, is encoded afresh."""
+        cached = getattr(self, "_codes_cache", None)
+        if cached is not None and cached[0] is x and cached[1] == x._version:
+            return cached[2]
         with torch.no_grad():
-            return (self.manifold.encode(x) - self.z_mean) / self.z_std
+            codes = (self.manifold.encode(x) - self.z_mean) / self.z_std
+        self._codes_cache = (x, x._version, codes)  # holds x, so ``is`` cannot match a new tensor at its address
+        return codes
 
     def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         cfg: LatentFlowConfig = self.config
