@@ -33,6 +33,30 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def matmul_gflops(dtype_name: str = "float32", size: int = 1024) -> float:
+    """GFLOP/s of one ``size``-square matmul on one thread (best of 5 after 2 warm-ups): how fast this host is.
+    Hosts of the same name differ by 2-3x here (an AMX Xeon: ~158 float32; an AVX-512 EPYC: ~58), so every
+    report says which it ran on."""
+    import time
+
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        dtype = getattr(torch, dtype_name)
+        a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+        best = float("inf")
+        for k in range(7):
+            t0 = time.perf_counter()
+            a @ b
+            if k >= 2:
+                best = min(best, time.perf_counter() - t0)
+        return 2 * size ** 3 / best / 1e9
+    finally:
+        torch.set_num_threads(threads)
+
+
 def header(title: str, command: str) -> str:
     """Markdown header: title, the command that wrote the report, machine, threads, torch, commit, date."""
     import torch
@@ -44,7 +68,8 @@ def header(title: str, command: str) -> str:
         "",
         f"Written by `{command}`. Machine: {cpu_model()}, {os.cpu_count()} logical CPUs; torch {torch.__version__}, "
         f"{torch.get_num_threads()} thread(s); commit `{git_commit(REPO)[:12]}`; "
-        f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}.",
+        f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}. One thread's 1024^2 matmul: "
+        f"{matmul_gflops('float32'):.0f} GFLOP/s float32, {matmul_gflops('bfloat16'):.0f} bfloat16.",
         "",
     ])
 

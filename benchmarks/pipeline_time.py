@@ -7,7 +7,10 @@ Clones the repository's committed HEAD into a temporary folder, runs the README'
 command of its Set-up section: a fresh virtual environment, the install, then ``mmfp repro``; with ``--quick`` the
 same with ``mmfp quick-check``), and writes a report: the total wall time, the install, every stage with its wall
 and CPU seconds and the worker that ran it (``artifacts/pipeline/stages.json`` of the run), the cores and the
-commit. ``--keep`` keeps the clone (its outputs: models, metrics, tables) and prints where it is.
+commit. ``--keep`` keeps the clone (its outputs: models, metrics, tables) and prints where it is. ``--seeds 0`` runs
+the same pipeline for fewer seeds (the clone's ``params.yaml`` ``seeds``; report ``pipeline_seeds-0.md``): every
+stage kind once per seed, to measure a host before the full run. Stopping the script (Ctrl-C, SIGTERM) stops the
+whole command with it: every stage, worker and forkserver it started.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -53,7 +57,7 @@ def stage_kind(stage: str) -> str:
 
 
 def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,
-           commit: str) -> str:
+           commit: str, seeds: list[int] | None = None) -> str:
     stages = record["stages"]
     cpu = sum(s["cpu_s"] for s in stages)
     kinds: dict[str, list[dict]] = defaultdict(list)
@@ -61,8 +65,12 @@ def report(record: dict, total_s: float, install_s: float, command: str, cmdline
         kinds[stage_kind(s["stage"])].append(s)
     t0 = min((s["started"] for s in stages), default=0.0)
     title = "The quick check from a clean clone" if quick else "The whole pipeline from a clean clone"
+    if seeds:
+        title += f", seeds {seeds} only"
     lines = [header(title, cmdline),
-             f"Command (the README's, run in a fresh clone of commit `{commit[:12]}`):", "", f"    {command}", "",
+             f"Command (the README's, run in a fresh clone of commit `{commit[:12]}`"
+             + (f", with the clone's params.yaml set to `seeds: {seeds}`" if seeds else "") + "):",
+             "", f"    {command}", "",
              f"**Total: {total_s / 60:.1f} min wall** ({total_s:.0f} s): install and start {install_s:.0f} s, "
              f"`{QUICK_COMMAND if quick else MAIN_COMMAND}` {record['wall_s']:.0f} s, of which the closing "
              f"`dvc repro` (every stage restored from the run-cache, dvc.lock written) {record['final_dvc_repro_s']:.0f} s. "
@@ -83,11 +91,51 @@ def report(record: dict, total_s: float, install_s: float, command: str, cmdline
     return "\n".join(lines)
 
 
+def set_seeds(params_file: Path, seeds: list[int]) -> None:
+    """Replace the top-level ``seeds: [...]`` line of a params.yaml (the clone's), keeping the rest verbatim."""
+    text = params_file.read_text(encoding="utf-8")
+    new, count = re.subn(r"(?m)^seeds:\s*\[[^\]]*\]", f"seeds: [{', '.join(map(str, seeds))}]", text)
+    if count != 1:
+        raise SystemExit(f"{params_file.name}: no single top-level `seeds: [...]` line to replace")
+    params_file.write_text(new, encoding="utf-8")
+
+
+def run_command(command: str, cwd: Path, env: dict[str, str]) -> int:
+    """Run ``bash -c command`` in its own process group and wait; if this script is interrupted or terminated,
+    the whole group (the command, its stage workers and their forkservers) is terminated too, then killed."""
+    proc = subprocess.Popen(["bash", "-c", command], cwd=cwd, env=env, start_new_session=True)
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        for sig, grace in ((signal.SIGTERM, 30), (signal.SIGKILL, 5)):
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                proc.wait(timeout=grace)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="time the quick check instead of the whole pipeline")
     ap.add_argument("--keep", action="store_true", help="keep the clone")
+    ap.add_argument("--seeds", type=lambda v: [int(x) for x in v.split(",")], default=None,
+                    help="comma-separated seeds instead of params.yaml's (e.g. 0): a cheaper measuring run")
     args = ap.parse_args(argv)
+    if args.quick and args.seeds:
+        raise SystemExit("--seeds applies to the whole pipeline, not to --quick")
     command = readme_main_command(REPO / "README.md")
     if args.quick:
         command = command.removesuffix(MAIN_COMMAND) + QUICK_COMMAND
@@ -101,19 +149,25 @@ def main(argv: list[str] | None = None) -> int:
         env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
                                       if not p.startswith(str(REPO)))  # not this checkout's virtual environment
         env["MMFP_POURING_DIR"] = pouring_dir()
+        if args.seeds:
+            set_seeds(clone / "params.yaml", args.seeds)
         print(f"clone: {clone}\ncommand: {command}", flush=True)
         t0 = time.perf_counter()
-        run = subprocess.run(["bash", "-c", command], cwd=clone, env=env)  # the whole command, once, as a user would
+        returncode = run_command(command, clone, env)  # the whole command, once, as a user would
         total_s = time.perf_counter() - t0
-        if run.returncode != 0:
-            print(f"the main command failed (exit {run.returncode}) after {total_s:.0f} s; clone kept: {clone}")
+        if returncode != 0:
+            print(f"the main command failed (exit {returncode}) after {total_s:.0f} s; clone kept: {clone}")
             args.keep = True
             return 1
         ws = clone / ".cache" / "quick-check" if args.quick else clone
         record = json.loads((ws / "artifacts" / "pipeline" / "stages.json").read_text())
         install_s = total_s - record["wall_s"]  # venv, pip install and the start of the command
-        text = report(record, total_s, install_s, command, command_line("pipeline_time.py", argv), args.quick, commit)
-        path = write_report("pipeline_quick" if args.quick else "pipeline", text)
+        text = report(record, total_s, install_s, command, command_line("pipeline_time.py", argv), args.quick, commit,
+                      args.seeds)
+        name = "pipeline_quick" if args.quick else "pipeline"
+        if args.seeds:
+            name += "_seeds-" + "-".join(map(str, args.seeds))
+        path = write_report(name, text)
         print(f"total {total_s / 60:.1f} min; wrote {path}")
         return 0
     finally:
