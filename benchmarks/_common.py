@@ -35,7 +35,7 @@ def cpu_model() -> str:
 
 def matmul_gflops(dtype_name: str = "float32", size: int = 1024) -> float:
     """GFLOP/s of one ``size``-square matmul on one thread (best of 5 after 2 warm-ups): how fast this host is.
-    Hosts of the same name differ by 2-3x here (an AMX Xeon: ~158 float32; an AVX-512 EPYC: ~58), so every
+    Hosts of the same kind differ by 2-3x (an AMX Xeon: ~158 float32; an AVX-512 EPYC: ~58), so every
     report says which it ran on."""
     import time
 
