@@ -3,26 +3,16 @@ are our Euler 10-step samples (same noise), and it does re-encode the text at ev
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-
 import torch
 
 from mmfp import tasks
-from mmfp.config import REPO_ROOT
 from mmfp.pipeline.runner import fit_manifold, fit_method
 
-
-def _authors_module():
-    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-    spec = importlib.util.spec_from_file_location("authors_pattern", REPO_ROOT / "benchmarks" / "authors_pattern.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from _scripts import load_script
 
 
 def test_authors_pattern_equals_euler_and_reencodes_each_step(tiny, encoder, monkeypatch):
-    authors = _authors_module()
+    authors = load_script("authors_pattern")
     data = tasks.load("toy2d", tiny)
     model = fit_method(tiny, "mmfp", data, encoder, seed=0, manifold=fit_manifold(tiny, data, seed=0, progress=False),
                        progress=False)

@@ -3,38 +3,25 @@ log-log slopes, FLOP counting of a training step, the optimiser lookup and the g
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from types import ModuleType
 
 import pytest
 import torch
 
-from mmfp.config import REPO_ROOT
 from mmfp.core.geometry import so3_exp
 from mmfp.tasks.base import TaskData, TextSpec, annotate
 
-
-def _load(name: str) -> ModuleType:
-    """A script of benchmarks/ (not a package) as a module."""
-    key = f"_benchmark_{name}"
-    if key in sys.modules:
-        return sys.modules[key]
-    spec = importlib.util.spec_from_file_location(key, REPO_ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[key] = module
-    spec.loader.exec_module(module)
-    return module
+from _scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def limits() -> ModuleType:
-    return _load("limits")
+    return load_script("limits")
 
 
 @pytest.fixture(scope="module")
 def scaling() -> ModuleType:
-    return _load("scaling")
+    return load_script("scaling")
 
 
 def _se3_trajectories(n: int, T: int, seed: int = 0) -> torch.Tensor:

@@ -2,29 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+from _scripts import load_script
 
-
-def _load_memory():
-    """benchmarks/memory.py (a script, not a package) as a module."""
-    key = "_benchmark_memory"
-    if key in sys.modules:
-        return sys.modules[key]
-    spec = importlib.util.spec_from_file_location(key, REPO / "benchmarks" / "memory.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[key] = module  # dataclasses look their module up while the class is made
-    spec.loader.exec_module(module)
-    return module
-
-
-memory = _load_memory()
+memory = load_script("memory")
 
 
 def test_output_size_arithmetic():

@@ -14,18 +14,11 @@ import pytest
 
 from mmfp.config import REPO_ROOT
 
-
-def _module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("_benchmark_pipeline_time", REPO_ROOT / "benchmarks" / "pipeline_time.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from _scripts import load_script
 
 
 def test_set_seeds_rewrites_only_the_seeds_line(tmp_path):
-    pt = _module()
+    pt = load_script("pipeline_time")
     text = (REPO_ROOT / "params.yaml").read_text()
     f = tmp_path / "params.yaml"
     f.write_text(text)
