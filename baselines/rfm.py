@@ -28,7 +28,13 @@ from typing import Any, Sequence
 import torch
 
 from mmfp.core import noise
-from mmfp.methods.trajectory_space import FlatCoordinates, TextConditionedField, check_net_sizes, pick_pairs
+from mmfp.methods.trajectory_space import (
+    FlatCoordinates,
+    FlatDataCache,
+    TextConditionedField,
+    check_net_sizes,
+    pick_pairs,
+)
 from mmfp.errors import MMFPError
 from mmfp.methods.base import MethodConfig, MotionMethod, TaskSpec
 from mmfp.methods.paths import GeodesicSE3Path
@@ -87,24 +93,30 @@ class RiemannianFlowMatching(MotionMethod):
         self.velocity = TextConditionedField(D, spec.text_dim, config.text_hidden, config.text_embed_dim,
                                              config.velocity_hidden, D, config.time_freqs)
         self.path = GeodesicSE3Path()
+        self._cache = FlatDataCache()
 
     def setup_data(self, data: dict[str, Any]) -> None:
         self.coords.fit(data["x"], self.config.standardize)
+        self._cache = FlatDataCache()
 
     def _metric(self) -> torch.Tensor:
         """(6,) per-coordinate factors: tangent [omega, v] -> the network's normalised units
         ([sqrt(20) omega, v] / scale, then / coord_std with ``standardize``)."""
         return self.coords.tangent_factor()
 
-    def base_sample(self, B: int, generator: noise.Noise = None) -> torch.Tensor:
-        """x_0 (B, T, 4, 4) from the base distribution."""
-        return self.coords.from_flat(self.config.base_std * noise.randn((B, self.coords.dim), generator))
+    def base_sample(self, B: int, generator: noise.Noise = None, contiguous: bool = True) -> torch.Tensor:
+        """x_0 (B, T, 4, 4) from the base distribution (a component-major view unless ``contiguous``)."""
+        return self.coords.from_flat(self.config.base_std * noise.randn((B, self.coords.dim), generator),
+                                     contiguous=contiguous)
 
-    def predict_velocity(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        """The tangent [omega_hat, v_hat] (B, T, 6) in data units at poses x (B, T, 4, 4)."""
+    def predict_velocity(self, x: torch.Tensor, c: torch.Tensor, s: torch.Tensor,
+                         contiguous: bool = True) -> torch.Tensor:
+        """The tangent [omega_hat, v_hat] (B, T, 6) in data units at poses x (B, T, 4, 4); with
+        ``contiguous=False`` the intermediate poses and the tangent may be component-major views."""
         u = self.velocity(self.coords.to_flat(x), c, s)
         if self.config.prediction == "data":
-            return self.path.velocity_from_x1(x, self.coords.from_flat(u), s, self.config.min_remaining)
+            x1_hat = self.coords.from_flat(u, contiguous=contiguous)
+            return self.path.velocity_from_x1(x, x1_hat, s, self.config.min_remaining, contiguous=contiguous)
         return u.reshape(x.shape[0], self.spec.T, 6) / self._metric()
 
     def compute_loss(self, batch: dict[str, Any]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -112,13 +124,13 @@ class RiemannianFlowMatching(MotionMethod):
         gen = batch.get("generator")
         demo, c = pick_pairs(batch, cfg.batch_size, gen)
         x1 = batch["x"][demo]
-        x0 = self.base_sample(cfg.batch_size, gen)
+        x0 = self.base_sample(cfg.batch_size, gen, contiguous=False)
         s = torch.rand(cfg.batch_size, generator=gen)
-        with torch.no_grad():
-            sample = self.path.sample(x0, x1, s[:, None])
+        with torch.no_grad():  # component-major poses: the path reads their entries without transposing copies
+            sample = self.path.sample(x0, x1, s[:, None], contiguous=False)
             inp = self.coords.to_flat(sample.x_s)
-            if cfg.prediction == "data":
-                target = self.coords.to_flat(x1)
+            if cfg.prediction == "data":  # the end poses' flat coordinates, computed once for the training set
+                target = self._cache.get(self.coords, batch["x"])[demo]
             else:
                 target = (sample.dx_s * self._metric()).reshape(cfg.batch_size, -1)
         loss = ((self.velocity(inp, c, s) - target) ** 2).mean()
@@ -128,6 +140,11 @@ class RiemannianFlowMatching(MotionMethod):
     def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         cfg: RFMConfig = self.config
         c = self.text_vectors(texts).repeat_interleave(n, dim=0)
-        solver = ODESolver(lambda x, s: self.predict_velocity(x, c, s), step=self.path.step)
-        x = solver.sample(self.base_sample(c.shape[0], generator), method=cfg.solver, steps=cfg.ode_steps)
-        return x.reshape(len(texts), n, *x.shape[1:])
+        # the ODE state stays component-major ((B, 4, 4, T) in memory) between steps: every step reads the poses'
+        # entries, and in the (B, T, 4, 4) layout each read and write was a transposing copy of all the poses
+        # (a third of the sampling time); the values, and so the samples, are the same
+        solver = ODESolver(lambda x, s: self.predict_velocity(x, c, s, contiguous=False),
+                           step=lambda x, u, h: self.path.step(x, u, h, contiguous=False))
+        x = solver.sample(self.base_sample(c.shape[0], generator, contiguous=False), method=cfg.solver,
+                          steps=cfg.ode_steps)
+        return x.contiguous().reshape(len(texts), n, *x.shape[1:])

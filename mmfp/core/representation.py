@@ -201,12 +201,13 @@ class TrajectoryCoordinates(nn.Module):
         R, p = self._flat_entries(v)
         return stack_matrix(R, contiguous=False), stack_vector(p, contiguous=False)
 
-    def from_flat(self, v: torch.Tensor) -> torch.Tensor:
-        """(N, T * step_dim) -> trajectories (N, T, *Q) in data units."""
+    def from_flat(self, v: torch.Tensor, contiguous: bool = True) -> torch.Tensor:
+        """(N, T * step_dim) -> trajectories (N, T, *Q) in data units. SE(3) with ``contiguous=False``: poses as a
+        component-major view (no transposing copy), the fastest input of the next pose-entry read."""
         if self.space != "SE3":
             local = v.reshape(v.shape[0], self.T, self.step_dim) * self.scale
             return local + self.mean
-        return poses_from_entries(*self._flat_entries(v))
+        return poses_from_entries(*self._flat_entries(v), contiguous=contiguous)
 
     # ---- losses on flat vectors, without poses -------------------------------------------------------------
     def coordinate_data(self, x: torch.Tensor) -> CoordinateData:

@@ -187,8 +187,9 @@ class GeodesicSE3Path:
     Poses are homogeneous (..., 4, 4); tangents [omega, v] (..., 6).
     """
 
-    def sample(self, x_0: torch.Tensor, x_1: torch.Tensor, s: torch.Tensor) -> PathSample:
-        """x_0, x_1 (..., 4, 4), s broadcastable to (...) -> x_s (..., 4, 4), dx_s (..., 6)."""
+    def sample(self, x_0: torch.Tensor, x_1: torch.Tensor, s: torch.Tensor, contiguous: bool = True) -> PathSample:
+        """x_0, x_1 (..., 4, 4), s broadcastable to (...) -> x_s (..., 4, 4), dx_s (..., 6) (component-major
+        views unless ``contiguous``)."""
         (R0, p0), (R1, p1) = pose_entries(x_0), pose_entries(x_1)  # 9 and 3 entries, each (...)
         omega = so3_log_entries(mm_tn_entries(R0, R1))
         v = tuple(b - a for a, b in zip(p0, p1))
@@ -197,23 +198,23 @@ class GeodesicSE3Path:
         p_s = tuple(a + s * d for a, d in zip(p0, v))
         # the tangent broadcast to the shape of x_s (stack_vector broadcasts its entries)
         shape = torch.broadcast_shapes(*(e.shape for e in (*R_s, *p_s)))
-        dx_s = stack_vector(tuple(e.expand(shape) for e in (*omega, *v)))
-        return PathSample(poses_from_entries(R_s, p_s), dx_s)
+        dx_s = stack_vector(tuple(e.expand(shape) for e in (*omega, *v)), contiguous=contiguous)
+        return PathSample(poses_from_entries(R_s, p_s, contiguous=contiguous), dx_s)
 
     def velocity_from_x1(self, x_s: torch.Tensor, x1_hat: torch.Tensor, s: torch.Tensor,
-                         min_remaining: float = 0.0) -> torch.Tensor:
+                         min_remaining: float = 0.0, contiguous: bool = True) -> torch.Tensor:
         """The geodesic velocity towards x1_hat over the remaining time: log_{x_s}(x1_hat) / max(1 - s, min_remaining).
-        x_s, x1_hat (..., 4, 4), s a scalar -> (..., 6)."""
+        x_s, x1_hat (..., 4, 4), s a scalar -> (..., 6) (a component-major view unless ``contiguous``)."""
         (R, p), (R1, p1) = pose_entries(x_s), pose_entries(x1_hat)
         remaining = (1.0 - torch.as_tensor(s, dtype=p[0].dtype)).clamp_min(min_remaining)
         omega = so3_log_entries(mm_tn_entries(R, R1))
-        return stack_vector((*omega, *(b - a for a, b in zip(p, p1)))) / remaining
+        return stack_vector((*omega, *(b - a for a, b in zip(p, p1))), contiguous=contiguous) / remaining
 
     @staticmethod
-    def step(x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+    def step(x: torch.Tensor, u: torch.Tensor, h: float, contiguous: bool = True) -> torch.Tensor:
         """One explicit step along the body-frame velocity u = [omega, v] (..., 6): (R exp(h omega), p + h v);
-        x (..., 4, 4) -> (..., 4, 4)."""
+        x (..., 4, 4) -> (..., 4, 4) (a component-major view unless ``contiguous``)."""
         R, p = pose_entries(x)
         w = vector_entries(u)  # 6 components, each (...)
         R_new = mm_entries(R, so3_exp_entries(h * w[0], h * w[1], h * w[2]))
-        return poses_from_entries(R_new, tuple(pi + h * vi for pi, vi in zip(p, w[3:])))
+        return poses_from_entries(R_new, tuple(pi + h * vi for pi, vi in zip(p, w[3:])), contiguous=contiguous)

@@ -88,8 +88,9 @@ class FlatCoordinates(nn.Module):
         v = self.base.to_flat(x)
         return (v.reshape(v.shape[0], self.T, self.step_dim) / self.coord_std).reshape(v.shape)
 
-    def from_flat(self, v: torch.Tensor) -> torch.Tensor:
-        return self.base.from_flat((v.reshape(v.shape[0], self.T, self.step_dim) * self.coord_std).reshape(v.shape))
+    def from_flat(self, v: torch.Tensor, contiguous: bool = True) -> torch.Tensor:
+        flat = (v.reshape(v.shape[0], self.T, self.step_dim) * self.coord_std).reshape(v.shape)
+        return self.base.from_flat(flat, contiguous=contiguous)
 
     def tangent_factor(self) -> torch.Tensor:
         """(step_dim,): d to_flat = factor * d local (SE(3): local = [w, u] around the reference pose)."""

@@ -310,3 +310,29 @@ def test_rfm_data_prediction_follows_the_geodesic_to_the_prediction(solver):
     assert torch.allclose(out, x[1].expand_as(out), atol=1e-4)
     batch = {"x": x, "pairs": torch.tensor([[1, 0]]), "text_vecs": torch.zeros(1, 8), "generator": torch.Generator()}
     assert model.compute_loss(batch)[0].item() < 1e-10
+
+
+@pytest.mark.parametrize("prediction", ["velocity", "data"])
+def test_rfm_sampling_in_component_major_layout_gives_the_same_samples(prediction):
+    """RFM.sample keeps its ODE state as component-major views; integrating with contiguous (B, T, 4, 4) poses
+    at every step (the straightforward layout) must give bit-identical samples, and the result is contiguous."""
+    from mmfp.core import noise
+    from mmfp.methods.solvers import ODESolver
+
+    rng = np.random.default_rng(4)
+    T, n = 6, 5
+    spec = TaskSpec("pouring", "SE3", T, (4, 4), 8)
+    model = RiemannianFlowMatching(RFMConfig(velocity_hidden=(16, 16), text_hidden=(8,), batch_size=5,
+                                             ode_steps=5, prediction=prediction), spec)
+    x = poses(random_rotations(4 * T, rng, 0.5).reshape(4, T, 3, 3).float(),
+              torch.tensor(rng.normal(size=(4, T, 3)), dtype=torch.float32))
+    model.setup_data({"x": x})
+    model.attach_text_encoder(FakeEncoder(8))
+    model.eval()
+    out = model.sample(["a", "b"], n, noise.TextStreams.seeded([3, 4], n))
+    assert out.is_contiguous() and out.shape == (2, n, T, 4, 4)
+    c = model.text_vectors(["a", "b"]).repeat_interleave(n, dim=0)
+    solver = ODESolver(lambda y, s: model.predict_velocity(y, c, s), step=model.path.step)
+    with torch.no_grad():
+        ref = solver.sample(model.base_sample(2 * n, noise.TextStreams.seeded([3, 4], n)), method="midpoint", steps=5)
+    assert torch.equal(out, ref.reshape(2, n, T, 4, 4))
