@@ -7,7 +7,8 @@ Clones the repository's committed HEAD into a temporary folder, runs the README'
 command of its Set-up section: a fresh virtual environment, the install, then ``mmfp repro``; with ``--quick`` the
 same with ``mmfp quick-check``), and writes a report: the total wall time, the install, every stage with its wall
 and CPU seconds and the worker that ran it (``artifacts/pipeline/stages.json`` of the run), the cores and the
-commit. ``--keep`` keeps the clone (its outputs: models, metrics, tables) and prints where it is. ``--seeds 0`` runs
+commit. Beside the report, ``<report>.stages.json`` keeps each stage's wall and CPU seconds: ``mmfp repro`` orders
+its stages by such a record (``pipeline.stage_times``). ``--keep`` keeps the clone (its outputs: models, metrics, tables) and prints where it is. ``--seeds 0`` runs
 the same pipeline for fewer seeds (the clone's ``params.yaml`` ``seeds``; report ``pipeline_seeds-0.md``): every
 stage kind once per seed, to measure a host before the full run. Stopping the script (Ctrl-C, SIGTERM) stops the
 whole command with it: every stage, worker and forkserver it started.
@@ -100,6 +101,13 @@ def set_seeds(params_file: Path, seeds: list[int]) -> None:
     params_file.write_text(new, encoding="utf-8")
 
 
+def stage_times(record: dict, source: str) -> dict:
+    """The stage record's names and times only (its log paths name the temporary clone)."""
+    rows = [{"stage": r["stage"], "wall_s": round(float(r["wall_s"]), 1), "cpu_s": round(float(r["cpu_s"]), 1)}
+            for r in record["stages"]]
+    return {"source": source, "stages": rows}
+
+
 def run_command(command: str, cwd: Path, env: dict[str, str]) -> int:
     """Run ``bash -c command`` in its own process group and wait; if this script is interrupted or terminated,
     the whole group (the command, its stage workers and their forkservers) is terminated too, then killed."""
@@ -168,7 +176,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.seeds:
             name += "_seeds-" + "-".join(map(str, args.seeds))
         path = write_report(name, text)
-        print(f"total {total_s / 60:.1f} min; wrote {path}")
+        times = path.with_suffix(".stages.json")  # what `mmfp repro` can order the stages by (pipeline.stage_times)
+        times.write_text(json.dumps(stage_times(record, f"reports/benchmarks/{path.name}"), indent=1) + "\n")
+        print(f"total {total_s / 60:.1f} min; wrote {path} and {times}")
         return 0
     finally:
         if args.keep:

@@ -4,9 +4,10 @@ DVC holds one lock per workspace, so stages that run at the same time need works
 worker process makes one copy of the workspace (the files git sees, ``.git`` and DVC's config) whose DVC cache
 is the main workspace's, and runs ``dvc repro <stage>`` there: the stage's upstream stages come back from DVC's
 run-cache (their outputs are in the shared cache), the stage runs and DVC saves its run-cache entry. Dask starts
-a stage once its upstream stages are done (their futures are its arguments). When all have run, one
-``dvc repro`` in the main workspace restores every stage from the run-cache: DVC itself writes the outputs and
-``dvc.lock``, as after a serial run (the stages are deterministic; ``tests/pipeline/test_parallel.py``).
+a stage once its upstream stages are done (their futures are its arguments); of the ready stages, a free
+worker takes the one with the longest expected chain of work behind it (:mod:`mmfp.pipeline.priorities`). When
+all have run, one ``dvc repro`` in the main workspace restores every stage from the run-cache: DVC itself writes
+the outputs and ``dvc.lock``, as after a serial run (the stages are deterministic; ``tests/pipeline/test_parallel.py``).
 
 Machines: workers started with ``dask worker tcp://HOST:8786`` on machines that see the workspace at the same
 path (a shared filesystem) run stages just like local ones (``mmfp repro --scheduler tcp://HOST:8786``).
@@ -29,6 +30,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from mmfp.errors import MMFPError
+from mmfp.pipeline.priorities import priorities
 
 RUNS_DIR = Path(".dvc") / "tmp" / "mmfp-repro"  # per run: worker workspaces and stage logs (ignored by git and DVC)
 RECORD = Path("artifacts") / "pipeline" / "stages.json"  # what the last `mmfp repro` ran: per stage wall and CPU
@@ -303,6 +305,16 @@ def run_context(root: Path, params: dict[str, Any]) -> RunContext:
     return RunContext(str(root), str(dvc_cache_dir(root)), run_dir, env)
 
 
+def stage_time_records(root: Path, params: dict[str, Any]) -> list[Path]:
+    """The stage records whose wall times rank the stages (:mod:`mmfp.pipeline.priorities`): the committed one
+    named by ``pipeline.stage_times`` (relative to the workspace), then this workspace's last run, which wins."""
+    named = params.get("pipeline", {}).get("stage_times")
+    if named and not (root / named).is_file():
+        print(f"mmfp: warning: pipeline.stage_times {named} not found; stages are ordered by what earlier runs of "
+              "this workspace recorded, else by chain length", file=sys.stderr)
+    return ([root / named] if named else []) + [root / RECORD]
+
+
 def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None = None,
           targets: Sequence[str] = (), keep_workspaces: bool = False, progress: bool = True,
           forkserver: bool = True) -> ReproResult:
@@ -323,10 +335,11 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
         try:
             result.workers = len(client.scheduler_info(n_workers=-1)["workers"])
             futures = {}
-            for stage in order:
+            rank = priorities(graph, order, stage_time_records(root, params))
+            for stage in order:  # a free worker takes the ready stage with the longest expected chain behind it
                 ups = [futures[u] for u in graph[stage] if u in futures]
                 futures[stage] = client.submit(run_stage, stage, ctx, *ups, key=f"stage-{_safe(stage)}-{uuid.uuid4().hex[:6]}",
-                                               pure=False, retries=0)
+                                               pure=False, retries=0, priority=rank[stage])
             names = {f.key: s for s, f in futures.items()}
             done = 0
             for fut in as_completed(list(futures.values())):
