@@ -204,6 +204,10 @@ methods:
       # back onto that boundary before the ODE (mmfp/methods/text_support.py); "score": report only; "off"
       text_support: project
       support_quantile: 0.99
+      # which training text an outlying tau is moved to: "text", the one whose encoder vector is nearest (cosine;
+      # the fine-tuned encoder separates the attribute values, h squeezes them into text_dim), or "tau", the
+      # nearest in tau space (docs/robustness.md, "Where an outlying sentence is sent")
+      support_anchor: text
       # beyond the paper: a supervised contrast on tau over texts and paraphrases grouped by the attribute values
       # they name (pull the same request together, push others beyond the margin); 0 = off. Seed 0, held-out
       # paraphrases: toy2d passage 96.8 -> 100 %, pouring both 87.5 -> 89.4 % (docs/robustness.md)

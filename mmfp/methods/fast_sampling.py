@@ -221,7 +221,8 @@ class FastSampler:
     def sample(self, texts: Sequence[str], n: int, generator: noise.Noise = None) -> torch.Tensor:
         """(len(texts), n, T, *Q); consumes the generator as ``MMFP.sample`` does (all noise, then decoding)."""
         with torch.inference_mode():
-            taus = [self.model.condition(self.model.flow.h(self.text_vector(t)[None]))[0] for t in texts]
+            cs = [self.text_vector(t)[None] for t in texts]
+            taus = [self.model.condition(self.model.flow.h(c), c)[0] for c in cs]
             z0 = noise.randn((len(texts) * n, self.m), generator)
             z = torch.cat([self.latent(tau, z0[i * n : (i + 1) * n]) for i, tau in enumerate(taus)])
             x = self.decode(z)

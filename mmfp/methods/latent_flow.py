@@ -23,6 +23,7 @@ from mmfp.methods.text_conditioning import TextEmbedding, attribute_contrast, pa
 
 
 TEXT_SUPPORT_MODES = ("off", "score", "project")
+SUPPORT_ANCHORS = ("text", "tau")
 
 
 @dataclass
@@ -39,6 +40,9 @@ class LatentFlowConfig(MethodConfig):
     # training texts' region of tau space) or "project" (also move an outlying tau back inside it before the ODE)
     text_support: str = "off"
     support_quantile: float = 0.99  # the region's radius: this quantile of training paraphrase-to-text distances
+    # which training text an out-of-distribution tau is moved to: "text" (the one whose encoder vector is nearest,
+    # cosine) or "tau" (the nearest in tau space)
+    support_anchor: str = "text"
     # beyond the paper: weight of a supervised contrast on tau over training texts and paraphrases grouped by the
     # attribute values they name (mmfp.methods.text_conditioning.attribute_contrast; 0 = off), and its margin
     attribute_weight: float = 0.0
@@ -58,6 +62,8 @@ class LatentFlowConfig(MethodConfig):
             self.text_support = "off"
         if self.text_support not in TEXT_SUPPORT_MODES:
             raise MMFPError(f"text_support {self.text_support!r} unknown; choose one of {', '.join(TEXT_SUPPORT_MODES)}")
+        if self.support_anchor not in SUPPORT_ANCHORS:
+            raise MMFPError(f"support_anchor {self.support_anchor!r} unknown; choose one of {', '.join(SUPPORT_ANCHORS)}")
         if not 0.0 < self.support_quantile <= 1.0:
             raise MMFPError(f"support_quantile must be in (0, 1], got {self.support_quantile}")
         if self.attribute_weight < 0 or self.attribute_margin <= 0:

@@ -102,19 +102,27 @@ class MMFP(MotionMethod):
         if self.config.text_support == "off":
             return
         self.support.fit(self.flow.h(data["text_vecs"]), self.flow.h(data["para_vecs"]), data["para_owner"],
-                         self.config.support_quantile)
+                         self.config.support_quantile, c_texts=data["text_vecs"])
 
     # ---- generation --------------------------------------------------------------------------
-    def condition(self, tau: torch.Tensor) -> torch.Tensor:
-        """The flow's condition for raw taus (B, p): projected into the text support under
-        ``text_support: project``, else tau itself."""
-        return self.support.project(tau) if self.config.text_support == "project" else tau
+    def condition(self, tau: torch.Tensor, c: torch.Tensor | None = None) -> torch.Tensor:
+        """The flow's condition for raw taus (B, p) of texts with encoder vectors c (B, c_dim): projected into the
+        text support under ``text_support: project`` (an outlying tau onto the anchor of the training text whose
+        encoder vector is nearest, under ``support_anchor: text`` and when c is given), else tau itself."""
+        if self.config.text_support != "project":
+            return tau
+        return self.support.project(tau, c if self.config.support_anchor == "text" else None)
 
     def text_embedding(self, texts: Sequence[str]) -> torch.Tensor:
         """The flow's condition for each text, (len(texts), p): tau = h(c) (each distinct text encoded once), kept
         inside the text support under ``text_support: project``."""
         with torch.no_grad():
-            return self.condition(self.text_vectors(texts, self.flow.h))
+            tau = self.text_vectors(texts, self.flow.h)
+            if self.config.text_support != "project":
+                return tau
+            outside = self.support.fitted and bool((self.support.score(tau) > 1.0).any())
+            c = self.text_vectors(texts) if outside and self.config.support_anchor == "text" else None
+            return self.condition(tau, c)
 
     def text_ood_score(self, texts: Sequence[str]) -> torch.Tensor | None:
         if self.config.text_support == "off" or not self.support.fitted:

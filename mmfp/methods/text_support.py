@@ -4,11 +4,20 @@ After training, :class:`TextSupport` keeps the embeddings tau = h(c) of the trai
 radius r: the ``quantile`` of the distances from each training paraphrase's tau to its own text's anchor. For a new
 tau, ``score(tau) = min_k |tau - anchor_k| / r``: at most 1 when the text lies as close to a training text as that
 text's own paraphrases do, above 1 when it lies where the flow has never been conditioned (out of distribution).
-``project`` moves an out-of-distribution tau onto the ball of radius r around its nearest anchor (in-distribution
-taus are returned unchanged), so the flow is never asked for a condition it was not trained on.
+``project`` moves an out-of-distribution tau onto the ball of radius r around an anchor (in-distribution taus are
+returned unchanged), so the flow is never asked for a condition it was not trained on.
 
-Pure maths on tensors: anchors (K, p), radius (), taus (B, p). A support with no anchors (a model trained without
-paraphrases, or a checkpoint written before this module) scores every text 0 and projects nothing.
+Which anchor. By default (``support_anchor: text``) the training text whose *encoder* vector c is nearest (cosine)
+to the sentence's, when the support keeps those vectors (``text_anchors``, (K, c_dim)); else the anchor nearest in
+tau space. Far from the support the two disagree, and the encoder is the better guide: it was fine-tuned to name
+attribute values from 384 dimensions, while h squeezes them into p = 3-8 and was fitted to training sentences
+only. A far-out tau can lie nearest the anchor of a neighbouring value ("wave to the outer right edge" nearest
+"toward the right", not "toward the very right"), and projecting onto that anchor commits every sample to the
+wrong request (docs/robustness.md).
+
+Pure maths on tensors: anchors (K, p), radius (), taus (B, p), text anchors (K, c_dim), vectors c (B, c_dim). A
+support with no anchors (a model trained without paraphrases, or a checkpoint written before this module) scores
+every text 0 and projects nothing; one without text anchors (a checkpoint written before them) picks in tau space.
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ class TextSupport(nn.Module):
         self.dim = int(dim)
         self.register_buffer("anchors", torch.zeros(0, self.dim))
         self.register_buffer("radius", torch.tensor(float("inf")))
+        self.register_buffer("text_anchors", torch.zeros(0, 0))  # unit encoder vectors of the training texts
 
     @property
     def fitted(self) -> bool:
@@ -32,10 +42,13 @@ class TextSupport(nn.Module):
 
     @torch.no_grad()
     def fit(self, tau_texts: torch.Tensor, tau_paraphrases: torch.Tensor, owner: torch.Tensor,
-            quantile: float) -> None:
+            quantile: float, c_texts: torch.Tensor | None = None) -> None:
         """tau_texts (K, p) of the training texts; tau_paraphrases (P, p) of their training paraphrases, owner (P,)
-        the index of each one's text. Without paraphrases the support stays unfitted (nothing to calibrate on)."""
+        the index of each one's text; c_texts (K, c_dim) the texts' encoder vectors (kept to pick the anchor of an
+        out-of-distribution text; None: pick in tau space). Without paraphrases the support stays unfitted."""
         self.anchors = tau_texts.detach().clone().float()
+        self.text_anchors = (torch.nn.functional.normalize(c_texts.detach().float(), dim=-1).clone()
+                             if c_texts is not None else torch.zeros(0, 0))
         if tau_paraphrases.shape[0] == 0:
             self.radius = torch.tensor(float("inf"))
             return
@@ -54,15 +67,30 @@ class TextSupport(nn.Module):
             return torch.zeros(tau.shape[0])
         return self.nearest(tau)[0] / self.radius
 
-    def project(self, tau: torch.Tensor) -> torch.Tensor:
+    @property
+    def has_text_anchors(self) -> bool:
+        return self.text_anchors.shape[0] == self.anchors.shape[0] > 0 and self.text_anchors.shape[1] > 0
+
+    def anchor_index(self, tau: torch.Tensor, c: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) the anchor an out-of-distribution text is moved to: nearest in encoder space (cosine) when ``c``
+        (B, c_dim) is given and the support keeps text anchors of that size, else nearest in tau space."""
+        if c is not None and self.has_text_anchors and c.shape[-1] == self.text_anchors.shape[1]:
+            return (torch.nn.functional.normalize(c.float(), dim=-1) @ self.text_anchors.T).argmax(dim=-1)
+        return self.nearest(tau)[1]
+
+    def project(self, tau: torch.Tensor, c: torch.Tensor | None = None) -> torch.Tensor:
         """taus (B, p) with every out-of-distribution one (score > 1) moved onto the ball of radius r around its
-        nearest anchor, along the line between them; in-distribution taus unchanged."""
+        anchor (:meth:`anchor_index`; c (B, c_dim): the texts' encoder vectors), along the line between them;
+        in-distribution taus unchanged."""
         if not self.fitted:
             return tau
-        dist, idx = self.nearest(tau)
+        nearest, _ = self.nearest(tau)
+        outside = nearest > self.radius
+        idx = self.anchor_index(tau, c)
         anchor = self.anchors[idx].to(tau.dtype)
-        shrink = torch.where(dist > self.radius, self.radius / dist.clamp_min(1e-12), torch.ones_like(dist))
-        return anchor + (tau - anchor) * shrink[:, None].to(tau.dtype)
+        dist = torch.linalg.norm(tau.float() - self.anchors[idx], dim=-1)
+        shrink = torch.where(outside, self.radius / dist.clamp_min(1e-12), torch.ones_like(dist))
+        return torch.where(outside[:, None], anchor + (tau - anchor) * shrink[:, None].to(tau.dtype), tau)
 
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
                               error_msgs) -> None:
@@ -72,5 +100,10 @@ class TextSupport(nn.Module):
             self.anchors = torch.empty_like(state_dict[key])
         else:
             state_dict = {**state_dict, key: torch.zeros(0, self.dim), prefix + "radius": torch.tensor(float("inf"))}
+        text_key = prefix + "text_anchors"
+        if text_key in state_dict:
+            self.text_anchors = torch.empty_like(state_dict[text_key])
+        else:  # written before the support kept the texts' encoder vectors: anchors are picked in tau space
+            state_dict = {**state_dict, text_key: torch.zeros(0, 0)}
         super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys,
                                       error_msgs)

@@ -55,6 +55,42 @@ def test_state_dict_round_trip_and_checkpoints_without_a_support():
     assert not holder.support.fitted
 
 
+def _fitted_with_text_anchors() -> TextSupport:
+    support = TextSupport(2)
+    anchors = torch.tensor([[0.0, 0.0], [10.0, 0.0]])
+    paras = torch.tensor([[0.5, 0.0], [0.0, 1.0], [10.0, 0.25]])
+    c_texts = torch.tensor([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])  # the texts' encoder vectors (any scale: cosine)
+    support.fit(anchors, paras, torch.tensor([0, 0, 1]), 1.0, c_texts=c_texts)
+    return support
+
+
+def test_an_outlier_goes_to_the_text_whose_encoder_vector_is_nearest():
+    support = _fitted_with_text_anchors()
+    assert support.has_text_anchors
+    tau = torch.tensor([[4.0, 3.0], [4.0, 3.0], [0.0, 0.5]])
+    c = torch.tensor([[0.1, 1.0, 0.0], [1.0, 0.1, 0.0], [0.1, 1.0, 0.0]])
+    out = support.project(tau, c)
+    # nearest in tau space is anchor 0, but its encoder vector is nearest text 1: onto the ball around (10, 0)
+    assert torch.allclose(out[0], torch.tensor([10.0, 0.0]) + torch.tensor([-6.0, 3.0]) / 45 ** 0.5)
+    assert torch.allclose(out[1], torch.tensor([0.8, 0.6]))  # both agree on anchor 0
+    assert torch.equal(out[2], tau[2])  # inside the support: unchanged, whatever its encoder vector says
+    assert torch.allclose(support.project(tau), torch.stack([out[1], out[1], tau[2]]))  # no c: tau space
+    assert torch.equal(support.anchor_index(tau, torch.zeros(3, 5) + 1), support.nearest(tau)[1])  # other width
+
+
+def test_text_anchors_are_saved_and_older_checkpoints_pick_in_tau_space():
+    support = _fitted_with_text_anchors()
+    fresh = TextSupport(2)
+    fresh.load_state_dict(support.state_dict())
+    assert torch.equal(fresh.text_anchors, support.text_anchors) and fresh.has_text_anchors
+    older = {k: v for k, v in support.state_dict().items() if k != "text_anchors"}
+    legacy = TextSupport(2)
+    legacy.load_state_dict(older, strict=True)
+    assert legacy.fitted and not legacy.has_text_anchors
+    tau, c = torch.tensor([[4.0, 3.0]]), torch.tensor([[0.1, 1.0, 0.0]])
+    assert torch.allclose(legacy.project(tau, c), torch.tensor([[0.8, 0.6]]))
+
+
 def test_attribute_contrast_pulls_same_sets_and_pushes_others_to_the_margin():
     from mmfp.methods.text_conditioning import attribute_contrast
 

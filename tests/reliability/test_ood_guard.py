@@ -102,3 +102,34 @@ def test_task_validity_checks(world):
     past = wave.trajectories.clone()
     past[:, 10, 3] = 1.0  # joint 4's upper limit is about -0.07 rad
     assert not wave.task.valid_motions(wave, past).any()
+
+
+def test_an_outlying_sentence_is_sent_to_the_training_text_its_encoder_vector_is_nearest(world):
+    """support_anchor: text (the default) picks the anchor in encoder space, in MMFP.text_embedding and in the
+    fast sampler alike; support_anchor: tau picks the nearest anchor in tau space."""
+    import torch.nn.functional as F
+
+    from mmfp.methods.checkpoint import load_checkpoint
+    from mmfp.methods.fast_sampling import FastSampler
+
+    model = load_checkpoint(world["checkpoint"])
+    model.attach_text_encoder(world["model"]._text_encoder)
+    support = model.support
+    assert support.has_text_anchors and support.text_anchors.shape[0] == support.anchors.shape[0]
+    support.radius.fill_(1e-3)  # every sentence but the training texts lies outside
+    text = "Bake me a chocolate cake."
+    c = model.text_vectors([text])
+    tau = model.flow.h(c)
+    by_tau = int(support.nearest(tau)[1])
+    by_text = (by_tau + 1) % support.anchors.shape[0]  # make another training text the nearest in encoder space
+    support.text_anchors[by_text] = F.normalize(c, dim=-1)[0]
+    assert int((F.normalize(c, dim=-1) @ support.text_anchors.T).argmax()) == by_text
+    for rule, k in (("text", by_text), ("tau", by_tau)):
+        model.config.support_anchor = rule
+        cond = model.text_embedding([text])
+        assert torch.linalg.norm(cond[0] - support.anchors[k]) <= support.radius * (1 + 1e-4), rule
+    model.config.support_anchor = "text"
+    fast = FastSampler(model, text_dtype="float32", ode_dtype="float32")
+    z_fast = fast.sample([text], 4, torch.Generator().manual_seed(0))
+    z_ref = model.sample([text], 4, torch.Generator().manual_seed(0))
+    assert torch.allclose(z_fast, z_ref, atol=1e-4)
