@@ -77,7 +77,7 @@ def test_stage_times_keep_names_and_times_but_not_the_clone_paths():
     pt = load_script("pipeline_time")
     record = {"wall_s": 9.0, "stages": [
         {"stage": "train@toy2d/fm-0", "host": "vm", "pid": 3, "wall_s": 12.345, "cpu_s": 11.04,
-         "log": "/tmp/mmfp-pipeline-time-x/.dvc/tmp/mmfp-repro/r/logs/train.log", "log_tail": "ran"}]}
+         "log": "CLONE/.dvc/tmp/mmfp-repro/r/logs/train.log", "log_tail": "ran"}]}
     out = pt.stage_times(record, "reports/benchmarks/pipeline.md")
     assert out == {"source": "reports/benchmarks/pipeline.md",
                    "stages": [{"stage": "train@toy2d/fm-0", "wall_s": 12.3, "cpu_s": 11.0}]}
