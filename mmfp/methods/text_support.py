@@ -10,8 +10,8 @@ returned unchanged), so the flow is never asked for a condition it was not train
 Which anchor. By default (``support_anchor: text``) the training text whose *encoder* vector c is nearest (cosine)
 to the sentence's, when the support keeps those vectors (``text_anchors``, (K, c_dim)); else the anchor nearest in
 tau space. Far from the support the two disagree, and the encoder is the better guide: it was fine-tuned to name
-attribute values from 384 dimensions, while h squeezes them into p = 3-8 and was fitted to training sentences
-only. A far-out tau can lie nearest the anchor of a neighbouring value ("wave to the outer right edge" nearest
+attribute values from its 384 (MiniLM) or 768 (MPNet) dimensions, while h squeezes them into p = 3-8 and was
+fitted to training sentences only. A far-out tau can lie nearest the anchor of a neighbouring value ("wave to the outer right edge" nearest
 "toward the right", not "toward the very right"), and projecting onto that anchor commits every sample to the
 wrong request (docs/robustness.md).
 
