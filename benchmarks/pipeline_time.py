@@ -8,9 +8,9 @@ command of its Set-up section: a fresh virtual environment, the install, then ``
 same with ``mmfp quick-check``), and writes a report: the total wall time, the install, every stage with its wall
 and CPU seconds and the worker that ran it (``artifacts/pipeline/stages.json`` of the run), the cores and the
 commit. Beside the report, ``<report>.stages.json`` keeps each stage's wall and CPU seconds: ``mmfp repro`` orders
-its stages by such a record (``pipeline.stage_times``). ``--keep`` keeps the clone (its outputs: models, metrics, tables) and prints where it is. ``--seeds 0`` runs
-the same pipeline for fewer seeds (the clone's ``params.yaml`` ``seeds``; report ``pipeline_seeds-0.md``): every
-stage kind once per seed, to measure a host before the full run. Stopping the script (Ctrl-C, SIGTERM) stops the
+its stages by such a record (``pipeline.stage_times``). ``--keep`` keeps the clone (its outputs: models, metrics,
+tables) and prints where it is. ``--seeds 0`` runs the same pipeline for fewer seeds (the clone's ``params.yaml``
+``seeds``; report ``pipeline_seeds-0.md``): every stage kind once per seed, to measure a host before the full run. Stopping the script (Ctrl-C, SIGTERM) stops the
 whole command with it: every stage, worker and forkserver it started.
 """
 

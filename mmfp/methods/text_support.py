@@ -11,9 +11,9 @@ Which anchor. By default (``support_anchor: text``) the training text whose *enc
 to the sentence's, when the support keeps those vectors (``text_anchors``, (K, c_dim)); else the anchor nearest in
 tau space. Far from the support the two disagree, and the encoder is the better guide: it was fine-tuned to name
 attribute values from its 384 (MiniLM) or 768 (MPNet) dimensions, while h squeezes them into p = 3-8 and was
-fitted to training sentences only. A far-out tau can lie nearest the anchor of a neighbouring value ("wave to the outer right edge" nearest
-"toward the right", not "toward the very right"), and projecting onto that anchor commits every sample to the
-wrong request (docs/robustness.md).
+fitted to training sentences only. A far-out tau can lie nearest the anchor of a neighbouring value ("wave to the
+outer right edge" nearest "toward the right", not "toward the very right"), and projecting onto that anchor
+commits every sample to the wrong request (docs/robustness.md).
 
 Pure maths on tensors: anchors (K, p), radius (), taus (B, p), text anchors (K, c_dim), vectors c (B, c_dim). A
 support with no anchors (a model trained without paraphrases, or a checkpoint written before this module) scores

@@ -121,7 +121,7 @@ def test_an_outlying_sentence_is_sent_to_the_training_text_its_encoder_vector_is
     c = model.text_vectors([text])
     tau = model.flow.h(c)
     by_tau = int(support.nearest(tau)[1])
-    by_text = (by_tau + 1) % support.anchors.shape[0]  # make another training text the nearest in encoder space
+    by_text = (by_tau + 1) % support.anchors.shape[0]  # another training text: nearest in encoder space
     support.text_anchors[by_text] = F.normalize(c, dim=-1)[0]
     assert int((F.normalize(c, dim=-1) @ support.text_anchors.T).argmax()) == by_text
     for rule, k in (("text", by_text), ("tau", by_tau)):
