@@ -2,18 +2,22 @@
 #   mmfp quick-check     # in a workspace of its own (.cache/quick-check): the repository's results are not touched
 # "*" stands for every section at that level: methods."*"."*" is every method's default block and each of its
 # task blocks, so these budgets win over the task blocks of params.yaml and configs/tuned/ (mmfp/config/overrides.py).
+# Every stage runs every code path of the full run, on budgets that only show it works: 100 optimiser steps
+# (one logged epoch), a few solver steps, 10 samples a text.
 seeds: [0]
 manifold:
-  "*": {steps: 300}
+  "*": {steps: 100}
 methods:
   "*":
     # fewer solver steps: evaluation of the trajectory-space baselines (100 samples x 180 pouring texts through a
     # 512-wide net per step) is what the quick check spends most on
-    "*": {steps: 300, ode_steps: 10, diffusion_steps: 20}
+    "*": {steps: 100, ode_steps: 10, diffusion_steps: 20}
 text:
-  finetune: {max_steps: 20}   # a few steps of the text encoder's fine-tuning (the full run: 2 epochs)
+  finetune: {max_steps: 5}    # a few steps of the text encoder's fine-tuning (the full run: 2 epochs)
 evaluation:
   n_samples: 10
-  classifier: {steps: 300}
+  classifier: {steps: 100}
+ik:
+  samples_per_text: 2          # bottle trajectories followed by inverse kinematics per level-3 text (full run: 10)
 tasks:
   "*": {generated_paraphrases: 12}   # fewer phrasebook paraphrases to embed (the full set: 120 per text)

@@ -1,8 +1,9 @@
 """A warm ``mmfp`` for pipeline stages: imports once, forks per command.
 
 A stage command spends about 6 s importing torch, Lightning (which imports torchmetrics, transformers and
-scipy), MLflow and sentence-transformers before it does any work; the pipeline has ~145 stages. ``mmfp repro``
-starts one server per worker (``python -m mmfp.cli.forkserver SOCKET``, :mod:`mmfp.pipeline.parallel`); it imports all of that once, and every ``mmfp`` command that finds
+scipy), MLflow (and its SQL store, another 2.5 s) and sentence-transformers before it does any work; the pipeline
+has ~145 stages. ``mmfp repro`` starts one server per worker (``python -m mmfp.cli.forkserver SOCKET``,
+:mod:`mmfp.pipeline.parallel`); it imports all of that once, and every ``mmfp`` command that finds
 ``$MMFP_FORKSERVER`` set sends its request there and the server forks a child that runs it (milliseconds).
 
 Protocol (a Unix socket): the client sends its stdin, stdout and stderr file descriptors (SCM_RIGHTS) with one
@@ -25,7 +26,8 @@ import struct
 import sys
 
 ENV = "MMFP_FORKSERVER"
-PRELOAD = ("torch", "lightning.pytorch", "mlflow", "sentence_transformers", "matplotlib.pyplot", "pinocchio",
+PRELOAD = ("torch", "lightning.pytorch", "mlflow", "mlflow.store.tracking.sqlalchemy_store",
+           "mlflow.store.model_registry.sqlalchemy_store", "sentence_transformers", "matplotlib.pyplot", "pinocchio",
            "mmfp.cli", "mmfp.pipeline.runner", "mmfp.pipeline.inference", "mmfp.pipeline.tracking",
            "mmfp.methods.registry", "mmfp.evaluation.protocol", "mmfp.evaluation.classifiers", "mmfp.tasks",
            "mmfp.text.encoder", "mmfp.reporting.tables", "mmfp.cli.figures")
@@ -100,6 +102,12 @@ def preload() -> None:
             importlib.import_module(name)
         except Exception:  # noqa: BLE001 - an optional module missing only costs its import in the child
             continue
+    try:  # MLflow's ORM classes, configured once here (0.7 s a process): pure Python, no database is opened
+        import sqlalchemy.orm
+
+        sqlalchemy.orm.configure_mappers()
+    except Exception:  # noqa: BLE001 - the child configures them itself
+        pass
     logging.shutdown()
 
 

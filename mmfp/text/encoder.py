@@ -10,6 +10,7 @@ base model with the task's fine-tuned transformer weights (:mod:`mmfp.text.finet
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import unicodedata
@@ -40,6 +41,30 @@ def resolve_model_path(model: str) -> str:
     if model in models.REGISTRY:  # installed on demand into the model cache (`mmfp text install NAME`)
         return str(models.require_installed(model))
     return model
+
+
+_WIDTH_PRESERVING_MODULES = ("Transformer", "Pooling", "Normalize")
+
+
+def folder_embedding_dim(path: str) -> int | None:
+    """The embedding width a sentence-transformers folder declares: its Pooling module's
+    ``word_embedding_dimension`` when the modules are a Transformer, a Pooling with one pooling mode and optional
+    Normalize (none of which changes the width); ``None`` when the folder says otherwise or cannot be read (a Dense
+    layer, a hub name, a missing file): then only the loaded model knows."""
+    folder = Path(path)
+    try:
+        modules = json.loads((folder / "modules.json").read_text(encoding="utf-8"))
+        kinds = [str(m["type"]).rsplit(".", 1)[-1] for m in modules]
+        if "Pooling" not in kinds or any(k not in _WIDTH_PRESERVING_MODULES for k in kinds):
+            return None
+        pooling = next(m for m in modules if str(m["type"]).endswith("Pooling"))
+        config = json.loads((folder / pooling["path"] / "config.json").read_text(encoding="utf-8"))
+        modes = [k for k, v in config.items() if k.startswith("pooling_mode") and v is True]
+        if len(modes) != 1:  # several modes are concatenated (or a newer format): the model knows the width
+            return None
+        return int(config["word_embedding_dimension"])
+    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        return None
 
 
 @lru_cache(maxsize=4)
@@ -206,7 +231,11 @@ class TextEncoder:
 
     @property
     def dim(self) -> int:
-        return int(self.model.get_embedding_dimension())
+        """The vectors' width, read from the model folder's configuration where it says it (a Transformer, a
+        Pooling and optional Normalize modules: Pooling's width), so that a command that only needs the width
+        does not load the weights; else from the loaded model."""
+        width = folder_embedding_dim(self.model_path)
+        return width if width is not None else int(self.model.get_embedding_dimension())
 
     def _cache_file(self, text: str) -> Path | None:
         if self.cache_dir is None:

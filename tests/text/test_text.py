@@ -64,3 +64,32 @@ def test_long_text_truncated_with_warning(encoder):
 def test_non_ascii_text(encoder):
     v = encoder.encode(["Gießen Sie mir bitte Wein ein 🍷", "注いでください"])
     assert v.shape == (2, 384) and torch.isfinite(v).all()
+
+
+def test_width_is_read_from_the_folder_without_loading_the_weights(tmp_path):
+    """``dim`` comes from the folder's Pooling config where the modules keep that width; otherwise ``None`` (the
+    loaded model decides)."""
+    import json
+
+    from mmfp.text.encoder import _load_model, folder_embedding_dim
+
+    enc = TextEncoder()
+    _load_model.cache_clear()
+    assert enc.dim == folder_embedding_dim(enc.model_path) == 384
+    assert _load_model.cache_info().currsize == 0  # no model was loaded for the width
+
+    def folder(modules: list[str], modes: dict[str, bool]):
+        f = tmp_path / f"m{len(list(tmp_path.iterdir()))}"
+        (f / "1_Pooling").mkdir(parents=True)
+        (f / "modules.json").write_text(json.dumps(
+            [{"idx": i, "name": str(i), "path": "1_Pooling" if m == "Pooling" else f"{i}_{m}",
+              "type": f"sentence_transformers.models.{m}"} for i, m in enumerate(modules)]))
+        (f / "1_Pooling" / "config.json").write_text(json.dumps({"word_embedding_dimension": 768, **modes}))
+        return str(f)
+
+    mean = {"pooling_mode_mean_tokens": True, "pooling_mode_max_tokens": False}
+    assert folder_embedding_dim(folder(["Transformer", "Pooling", "Normalize"], mean)) == 768
+    assert folder_embedding_dim(folder(["Transformer", "Pooling", "Dense"], mean)) is None  # a Dense layer
+    both = {"pooling_mode_mean_tokens": True, "pooling_mode_max_tokens": True}  # concatenated: 2 x 768
+    assert folder_embedding_dim(folder(["Transformer", "Pooling"], both)) is None
+    assert folder_embedding_dim(str(tmp_path / "missing")) is None
