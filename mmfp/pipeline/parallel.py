@@ -8,6 +8,8 @@ a stage once its upstream stages are done (their futures are its arguments); of 
 worker takes the one with the longest expected chain of work behind it (:mod:`mmfp.pipeline.priorities`). When
 all have run, one ``dvc repro`` in the main workspace restores every stage from the run-cache: DVC itself writes
 the outputs and ``dvc.lock``, as after a serial run (the stages are deterministic; ``tests/pipeline/test_parallel.py``).
+Both kinds of ``dvc repro`` write ``dvc.lock`` once at their end, not after every stage
+(:mod:`mmfp.pipeline.dvc_repro`).
 
 Machines: workers started with ``dask worker tcp://HOST:8786`` on machines that see the workspace at the same
 path (a shared filesystem) run stages just like local ones (``mmfp repro --scheduler tcp://HOST:8786``).
@@ -204,6 +206,8 @@ def worker_workspace(ctx: RunContext) -> Path:
     return ws
 
 
+# `dvc repro` with one dvc.lock write per run instead of one per stage (mmfp/pipeline/dvc_repro.py)
+DVC_REPRO = (sys.executable, "-m", "mmfp.pipeline.dvc_repro")
 FORKSERVER_ENV = "MMFP_FORKSERVER"  # read by the `mmfp` entry point (mmfp/cli/__init__.py)
 
 
@@ -256,7 +260,7 @@ def run_stage(stage: str, ctx: RunContext, *upstream: StageRecord) -> StageRecor
     started = time.time()
     t0 = time.perf_counter()
     with open(log, "w") as fh:
-        proc = subprocess.run(["dvc", "repro", stage], cwd=ws, stdout=fh, stderr=subprocess.STDOUT,
+        proc = subprocess.run([*DVC_REPRO, stage], cwd=ws, stdout=fh, stderr=subprocess.STDOUT,
                               env={**_env(ctx), "MMFP_CPU_LOG": str(cpu_log)})
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -366,7 +370,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
                 cluster.close()
     if not result.failed:
         t0 = time.perf_counter()
-        final = subprocess.run(["dvc", "repro", *targets], cwd=root, capture_output=True, text=True,
+        final = subprocess.run([*DVC_REPRO, *targets], cwd=root, capture_output=True, text=True,
                                env={**os.environ, **ctx.env})
         result.final_wall_s = time.perf_counter() - t0
         if final.returncode != 0:

@@ -68,6 +68,26 @@ def folder_embedding_dim(path: str) -> int | None:
 
 
 @lru_cache(maxsize=4)
+def folder_tokenizer(path: str):  # -> (tokenizer, token limit) | None
+    """The tokenizer of a sentence-transformers folder and the token limit its ``sentence_bert_config.json``
+    sets (``max_seq_length``), without loading the weights (0.1 s against 1-2 s); ``None`` when the folder does
+    not say (then only the loaded model knows). A fine-tuned encoder changes only weights: the base folder's
+    tokenizer and limit are its own."""
+    try:
+        config = json.loads((Path(path) / "sentence_bert_config.json").read_text(encoding="utf-8"))
+        limit = config["max_seq_length"]
+        if not isinstance(limit, int) or limit <= 0 or config.get("do_lower_case"):  # the model lower-cases first
+            return None
+        from transformers import AutoTokenizer
+        from transformers.utils import logging as hf_logging
+
+        hf_logging.disable_progress_bar()
+        return AutoTokenizer.from_pretrained(path, local_files_only=True), limit
+    except Exception:  # noqa: BLE001 - any unreadable folder: the model decides
+        return None
+
+
+@lru_cache(maxsize=4)
 def _load_model(path: str, weights_dir: str | None = None, weights_sha256: str | None = None):  # -> SentenceTransformer
     """The model at ``path``; with ``weights_dir``, its transformer's weights replaced by the fine-tuned ones there
     (checked against ``weights_sha256``)."""
@@ -280,10 +300,14 @@ class TextEncoder:
         self._warned.update(todo)
         if not todo:
             return
-        model = self.model
-        limit = int(model.max_seq_length)
+        folder = folder_tokenizer(self.model_path)  # not the model: a cached text needs only its token count
+        if folder is None:
+            model = self.model
+            tokenizer, limit = model.tokenizer, int(model.max_seq_length)
+        else:
+            tokenizer, limit = folder
         for t in todo:
-            warn_if_truncated(model.tokenizer, limit, t)
+            warn_if_truncated(tokenizer, limit, t)
 
     _warn_long = warn_long
 
