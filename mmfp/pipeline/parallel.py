@@ -274,6 +274,39 @@ def run_stage(stage: str, ctx: RunContext, *upstream: StageRecord) -> StageRecor
     return record
 
 
+def prepare_worker(ctx: RunContext) -> str:
+    """Make this worker's workspace and warm process now (a task of its own at the start of a run), not inside
+    its first stage: the workers get ready together, while the first stage runs."""
+    worker_workspace(ctx)
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def warm_up(client, ctx: RunContext, priority: float) -> list:
+    """One :func:`prepare_worker` task pinned to each worker, ahead of every stage (not waited for: a worker whose
+    preparation fails prepares again in its first stage, which then reports the error)."""
+    workers = list(client.scheduler_info(n_workers=-1)["workers"])
+    return [client.submit(prepare_worker, ctx, workers=[w], allow_other_workers=False, pure=False,
+                          priority=priority, key=f"prepare-{_safe(w)}-{uuid.uuid4().hex[:6]}") for w in workers]
+
+
+def closing_repro(root: str, targets: list[str], ctx: RunContext) -> tuple[int, str, str, float]:
+    """The closing ``dvc repro`` in the main workspace ``root`` (every stage restored from the run-cache, the
+    uncached ones run): its exit status, stdout, stderr and wall seconds. On a worker, its stage commands fork
+    from the worker's warm process."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([*DVC_REPRO, *targets], cwd=root, capture_output=True, text=True, env=_env(ctx))
+    return proc.returncode, proc.stdout, proc.stderr, time.perf_counter() - t0
+
+
+def _closing_on_a_worker(client, root: Path, targets: Sequence[str], ctx: RunContext):
+    """:func:`closing_repro` run by a local worker; ``None`` when that fails (it is then run here)."""
+    try:
+        return client.submit(closing_repro, str(root), list(targets), ctx, pure=False,
+                             key=f"closing-repro-{uuid.uuid4().hex[:6]}").result()
+    except Exception:  # noqa: BLE001 - a lost worker: the closing repro runs in this process instead
+        return None
+
+
 class StageFailed(MMFPError):
     def __init__(self, record: StageRecord) -> None:
         super().__init__(f"stage {record.stage} failed (exit {record.returncode}); its log: {record.log}")
@@ -331,6 +364,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
     graph, local = stage_graph(root)
     order = [s for s in stages_to_run(graph, changed_stages(root), targets) if s not in local]
     result = ReproResult()
+    final: tuple[int, str, str, float] | None = None
     ctx = run_context(root, params)
     ctx.forkserver = forkserver
     Path(ctx.run_dir).mkdir(parents=True, exist_ok=True)
@@ -340,6 +374,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
             result.workers = len(client.scheduler_info(n_workers=-1)["workers"])
             futures = {}
             rank = priorities(graph, order, stage_time_records(root, params))
+            warm_up(client, ctx, priority=max(rank.values()) + 1)
             for stage in order:  # a free worker takes the ready stage with the longest expected chain behind it
                 ups = [futures[u] for u in graph[stage] if u in futures]
                 futures[stage] = client.submit(run_stage, stage, ctx, *ups, key=f"stage-{_safe(stage)}-{uuid.uuid4().hex[:6]}",
@@ -364,18 +399,19 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
                 if result.stages and result.stages[-1].stage == stage:  # kept as it goes: a stopped run still tells
                     with open(Path(ctx.run_dir) / "stages.jsonl", "a") as fh:
                         fh.write(json.dumps(asdict(result.stages[-1])) + "\n")
+            if not result.failed and cluster is not None:  # on a local worker: the tables fork from its warm process
+                final = _closing_on_a_worker(client, root, targets, ctx)
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
     if not result.failed:
-        t0 = time.perf_counter()
-        final = subprocess.run([*DVC_REPRO, *targets], cwd=root, capture_output=True, text=True,
-                               env={**os.environ, **ctx.env})
-        result.final_wall_s = time.perf_counter() - t0
-        if final.returncode != 0:
-            raise MMFPError(f"the final `dvc repro` in {root} failed: {_last_line(final.stderr or final.stdout)}")
-        reran = [s for s in re.findall(r"Running stage '([^']+)'", final.stdout) if s in set(order)]
+        if final is None:
+            final = closing_repro(str(root), list(targets), ctx)
+        returncode, stdout, stderr, result.final_wall_s = final
+        if returncode != 0:
+            raise MMFPError(f"the final `dvc repro` in {root} failed: {_last_line(stderr or stdout)}")
+        reran = [s for s in re.findall(r"Running stage '([^']+)'", stdout) if s in set(order)]
         if reran and progress:
             print(f"mmfp: warning: the final dvc repro ran {len(reran)} stage(s) itself ({', '.join(reran[:3])}"
                   f"{', ...' if len(reran) > 3 else ''}): their run-cache entries were missing", file=sys.stderr)
