@@ -20,4 +20,4 @@ evaluation:
 ik:
   samples_per_text: 2          # bottle trajectories followed by inverse kinematics per level-3 text (full run: 10)
 tasks:
-  "*": {generated_paraphrases: 12}   # fewer phrasebook paraphrases to embed (the full set: 120 per text)
+  "*": {generated_paraphrases: 4}    # fewer phrasebook paraphrases to fine-tune on and embed (the full set: 120 per text)
