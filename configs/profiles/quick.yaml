@@ -9,9 +9,9 @@ manifold:
   "*": {steps: 100}
 methods:
   "*":
-    # fewer solver steps: evaluation of the trajectory-space baselines (100 samples x 180 pouring texts through a
+    # fewer solver steps: evaluation of the trajectory-space baselines (10 samples x 180 pouring texts through a
     # 512-wide net per step) is what the quick check spends most on
-    "*": {steps: 100, ode_steps: 10, diffusion_steps: 20}
+    "*": {steps: 100, ode_steps: 4, diffusion_steps: 10}
 text:
   finetune: {max_steps: 5}    # a few steps of the text encoder's fine-tuning (the full run: 2 epochs)
 evaluation:

@@ -48,8 +48,8 @@ def fast_elu(x: torch.Tensor) -> torch.Tensor:
 class PackedLinear:
     """``x (..., K) -> x W^T + b (..., N)`` with W packed once for ``dtype`` and a typical batch of ``rows``.
 
-    The input is cast to ``dtype``; the output is in ``dtype``. Without oneDNN's packed ops, a plain
-    ``F.linear`` in ``dtype`` gives the same numbers."""
+    The input is cast to ``dtype``; the output is in ``dtype``. Without oneDNN's packed ops (or, for bfloat16, on
+    a CPU without bfloat16 matrix instructions), a plain ``F.linear`` in ``dtype`` gives the same numbers."""
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor | None, dtype: torch.dtype = torch.bfloat16,
                  rows: int = 100) -> None:
@@ -57,7 +57,8 @@ class PackedLinear:
         self.dtype = dtype
         self.bias = None if bias is None else bias.detach().to(dtype).contiguous()
         self.in_features, self.out_features = weight.shape[1], weight.shape[0]
-        self._packed = _packed_ops_available()
+        # oneDNN packs bfloat16 weights only where the CPU multiplies them (else it raises): plain F.linear there
+        self._packed = _packed_ops_available() and (dtype != torch.bfloat16 or bf16_matmul_supported())
         self.weight = torch.ops.mkldnn._reorder_linear_weight(weight, rows) if self._packed else weight
 
     @classmethod

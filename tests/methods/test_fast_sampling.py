@@ -63,7 +63,12 @@ def test_bfloat16_text_path_is_close_to_float32(tiny, encoder):
     low = FastSampler(model, "bfloat16").text_vector(text)
     assert low.dtype == torch.float32
     assert torch.nn.functional.cosine_similarity(low, reference, dim=0) > 0.9999
-    assert not torch.equal(low, reference)  # it did run in bfloat16
+    from mmfp.core.packed import bf16_matmul_supported
+
+    if bf16_matmul_supported():
+        assert not torch.equal(low, reference)  # it did run in bfloat16
+    else:  # a CPU without bfloat16 matrix instructions: the documented float32 fallback, exactly
+        assert torch.equal(low, reference)
     assert encoder.model[0].auto_model.embeddings.word_embeddings.weight.dtype == torch.float32  # shared model untouched
     with pytest.raises(Exception, match="text_dtype"):
         FastSampler(model, "float8")
