@@ -1,9 +1,10 @@
 """``dvc repro`` with one ``dvc.lock`` write per run: ``python -m mmfp.pipeline.dvc_repro [dvc repro arguments]``.
 
 DVC rewrites ``dvc.lock`` after every stage of a ``dvc repro``: it parses the whole file with ruamel's round-trip
-YAML loader and dumps it again. That is 0.1-0.4 s for the quick profile's 64 KB lock file, so a run that restores
-or runs n stages costs O(n^2): the closing ``dvc repro`` of the quick check, which restores its 59 stages from the
-run-cache, spent about 35 of its 40 s rewriting the lock file, and the full pipeline's lock is 2.5 times larger.
+YAML loader and dumps it again. One parse of the quick profile's 64 KB lock file took 0.37 s on a 2-core EPYC
+host, so a run that restores or runs n stages costs O(n^2): restoring the quick check's 59 stages from the
+run-cache took 40.2 s one lock write per stage and 29.5 s with one write, and the full pipeline has 2.5 times as
+many stages.
 
 This runs DVC's own command line, with the lock entries of the stages that one ``repro`` reproduced gathered and
 written once when it ends (also when it fails or is interrupted), inside DVC's repository lock: the same entries,

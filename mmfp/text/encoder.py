@@ -70,7 +70,7 @@ def folder_embedding_dim(path: str) -> int | None:
 @lru_cache(maxsize=4)
 def folder_tokenizer(path: str):  # -> (tokenizer, token limit) | None
     """The tokenizer of a sentence-transformers folder and the token limit its ``sentence_bert_config.json``
-    sets (``max_seq_length``), without loading the weights (0.1 s against 1-2 s); ``None`` when the folder does
+    sets (``max_seq_length``), without loading the weights (0.05 s against 0.3 s for the model); ``None`` when the folder does
     not say (then only the loaded model knows). A fine-tuned encoder changes only weights: the base folder's
     tokenizer and limit are its own."""
     try:
