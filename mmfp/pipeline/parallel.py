@@ -283,7 +283,8 @@ def prepare_worker(ctx: RunContext) -> str:
 
 def warm_up(client, ctx: RunContext, priority: float) -> list:
     """One :func:`prepare_worker` task pinned to each worker, ahead of every stage (not waited for: a worker whose
-    preparation fails prepares again in its first stage, which then reports the error)."""
+    preparation fails prepares again in its first stage, which then reports the error). The caller keeps the
+    futures until the run ends: Dask may cancel a task whose futures are all released."""
     workers = list(client.scheduler_info(n_workers=-1)["workers"])
     return [client.submit(prepare_worker, ctx, workers=[w], allow_other_workers=False, pure=False,
                           priority=priority, key=f"prepare-{_safe(w)}-{uuid.uuid4().hex[:6]}") for w in workers]
@@ -374,7 +375,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
             result.workers = len(client.scheduler_info(n_workers=-1)["workers"])
             futures = {}
             rank = priorities(graph, order, stage_time_records(root, params))
-            warm_up(client, ctx, priority=max(rank.values()) + 1)
+            warming = warm_up(client, ctx, priority=max(rank.values()) + 1)  # held: Dask drops a released task
             for stage in order:  # a free worker takes the ready stage with the longest expected chain behind it
                 ups = [futures[u] for u in graph[stage] if u in futures]
                 futures[stage] = client.submit(run_stage, stage, ctx, *ups, key=f"stage-{_safe(stage)}-{uuid.uuid4().hex[:6]}",
@@ -401,6 +402,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
                         fh.write(json.dumps(asdict(result.stages[-1])) + "\n")
             if not result.failed and cluster is not None:  # on a local worker: the tables fork from its warm process
                 final = _closing_on_a_worker(client, root, targets, ctx)
+            del warming
         finally:
             client.close()
             if cluster is not None:
