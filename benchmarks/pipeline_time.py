@@ -10,8 +10,17 @@ and CPU seconds and the worker that ran it (``artifacts/pipeline/stages.json`` o
 commit. Beside the report, ``<report>.stages.json`` keeps each stage's wall and CPU seconds: ``mmfp repro`` orders
 its stages by such a record (``pipeline.stage_times``). ``--keep`` keeps the clone (its outputs: models, metrics,
 tables) and prints where it is. ``--seeds 0`` runs the same pipeline for fewer seeds (the clone's ``params.yaml``
-``seeds``; report ``pipeline_seeds-0.md``): every stage kind once per seed, to measure a host before the full run. Stopping the script (Ctrl-C, SIGTERM) stops the
-whole command with it: every stage, worker and forkserver it started.
+``seeds``; report ``pipeline_seeds-0.md``): every stage kind once per seed, to measure a host before the full run.
+Stopping the script (Ctrl-C, SIGTERM) stops the whole command with it: every stage, worker and forkserver it started.
+
+A run longer than one sitting can be stopped and resumed: a stopped run keeps its clone, and
+
+    python benchmarks/pipeline_time.py --resume CLONE
+
+runs ``mmfp repro`` there again (the clone's virtual environment, no new install). What the first part finished is
+restored from the run-cache, not recomputed. The report then adds the parts' wall times (each from the script's
+start to its end, kept in ``CLONE/.dvc/tmp/pipeline-time.json``), lists every stage with the part that computed
+it, and says how long the restores took.
 """
 
 from __future__ import annotations
@@ -34,6 +43,8 @@ from _common import REPO, command_line, header, md_table, write_report  # noqa: 
 
 MAIN_COMMAND = "mmfp repro"
 QUICK_COMMAND = "mmfp quick-check"
+PARTS_FILE = Path(".dvc") / "tmp" / "pipeline-time.json"  # in the clone, ignored by git: the parts of one timing
+RUNS_DIR = Path(".dvc") / "tmp" / "mmfp-repro"  # mmfp repro's per-run folders, each with its stages.jsonl
 
 
 def readme_main_command(readme: Path) -> str:
@@ -57,8 +68,69 @@ def stage_kind(stage: str) -> str:
     return stage.split("@")[0]
 
 
+def resume_command(command: str) -> str:
+    """The README's main command without its install steps (``python3.11 -m venv``, ``pip install``): what runs
+    again in a kept clone whose virtual environment exists."""
+    steps = [step.strip() for step in command.split("&&")]
+    kept = [step for step in steps if not step.startswith(("python3.11 -m venv", "python3 -m venv", "pip install"))]
+    if not kept or not kept[-1].endswith(MAIN_COMMAND):
+        raise SystemExit(f"cannot derive a resume command from {command!r}")
+    return " && ".join(kept)
+
+
+def load_parts(clone: Path) -> dict:
+    path = clone / PARTS_FILE
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SystemExit(f"{clone} has no {PARTS_FILE}: not a clone kept by this script's whole-pipeline timing") from None
+    except ValueError as exc:
+        raise SystemExit(f"{path} is not valid JSON ({exc}); it records the parts of a timed run") from None
+
+
+def save_parts(clone: Path, blob: dict) -> None:
+    path = clone / PARTS_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(blob, indent=1) + "\n")
+    tmp.replace(path)
+
+
+def stage_history(clone: Path) -> list[dict]:
+    """Every stage record of every ``mmfp repro`` run in the clone (their ``stages.jsonl``), in start order."""
+    rows = []
+    for f in sorted((clone / RUNS_DIR).glob("*/stages.jsonl")):
+        rows += [json.loads(line) for line in f.read_text().splitlines() if line.strip()]
+    return sorted(rows, key=lambda r: r["started"])
+
+
+def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dict, float, float, str]:
+    """(record, total wall s, install s, a sentence on the parts) for a run stopped and resumed: each stage's
+    record from the part that computed it (its first success); later successes of a stage are run-cache restores.
+    ``last`` is the final part's ``artifacts/pipeline/stages.json``; ``parts`` the started/ended times."""
+    computed: dict[str, dict] = {}
+    restores = []
+    for r in history:
+        if r["returncode"] != 0:
+            continue
+        if r["stage"] in computed:
+            restores.append(r)
+        else:
+            computed[r["stage"]] = r
+    total = sum(p["ended"] - p["started"] for p in parts)
+    first_stage = min((r["started"] for r in history), default=parts[0]["started"])
+    install = max(0.0, first_stage - parts[0]["started"])
+    record = {**last, "stages": sorted(computed.values(), key=lambda r: r["started"]), "wall_s": total - install}
+    walls = ", ".join(f"{(p['ended'] - p['started']) / 60:.1f} min" for p in parts)
+    note = (f"Run in {len(parts)} parts (stopped and resumed with `--resume`; part wall times {walls}, added "
+            f"up). The later parts restored {len(restores)} stage(s) that an earlier part had finished from the "
+            f"run-cache, in {sum(r['wall_s'] for r in restores):.0f} s of stage time; the table lists each "
+            "stage's computing run.")
+    return record, total, install, note
+
+
 def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,
-           commit: str, seeds: list[int] | None = None) -> str:
+           commit: str, seeds: list[int] | None = None, note: str = "") -> str:
     stages = record["stages"]
     cpu = sum(s["cpu_s"] for s in stages)
     kinds: dict[str, list[dict]] = defaultdict(list)
@@ -77,7 +149,7 @@ def report(record: dict, total_s: float, install_s: float, command: str, cmdline
              f"`dvc repro` (every stage restored from the run-cache, dvc.lock written) {record['final_dvc_repro_s']:.0f} s. "
              f"{len(stages)} stages on {record['workers']} worker(s) ({record['scheduler']}), {record['cpu_count']} "
              f"logical CPUs; stage CPU {cpu / 60:.1f} min in all ({cpu / max(record['wall_s'], 1e-9):.2f} cores busy "
-             "on average).", "",
+             "on average).", "", *([note, ""] if note else []),
              "Each stage's time is its `dvc repro <stage>` in a worker's workspace: DVC's own work (restoring "
              "upstream outputs from the run-cache, hashing, the lock file) plus the stage command.", "",
              "## By kind of stage", "",
@@ -141,9 +213,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", action="store_true", help="keep the clone")
     ap.add_argument("--seeds", type=lambda v: [int(x) for x in v.split(",")], default=None,
                     help="comma-separated seeds instead of params.yaml's (e.g. 0): a cheaper measuring run")
+    ap.add_argument("--resume", type=Path, metavar="CLONE",
+                    help="run the main command again in a clone kept by a stopped timing and report all parts")
     args = ap.parse_args(argv)
     if args.quick and args.seeds:
         raise SystemExit("--seeds applies to the whole pipeline, not to --quick")
+    if args.resume and (args.quick or args.seeds):
+        raise SystemExit("--resume continues a kept clone as it was started; give no --quick or --seeds with it")
+    if args.resume:
+        return resume(args.resume.resolve(), argv)
     command = readme_main_command(REPO / "README.md")
     if args.quick:
         command = command.removesuffix(MAIN_COMMAND) + QUICK_COMMAND
@@ -152,19 +230,24 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=clone, capture_output=True, text=True,
                                 check=True).stdout.strip()
-        env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "MLFLOW_TRACKING_URI", "MMFP_PROFILE",
-                                                               "PYTHONPATH")}
-        env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
-                                      if not p.startswith(str(REPO)))  # not this checkout's virtual environment
-        env["MMFP_POURING_DIR"] = pouring_dir()
+        env = clone_env()
         if args.seeds:
             set_seeds(clone / "params.yaml", args.seeds)
         print(f"clone: {clone}\ncommand: {command}", flush=True)
+        parts = {"commit": commit, "command": command, "seeds": args.seeds, "quick": args.quick,
+                 "parts": [{"started": time.time(), "ended": None, "returncode": None}]}
+        save_parts(clone, parts)
         t0 = time.perf_counter()
-        returncode = run_command(command, clone, env)  # the whole command, once, as a user would
+        returncode = None
+        try:
+            returncode = run_command(command, clone, env)  # the whole command, once, as a user would
+        finally:
+            parts["parts"][-1].update(ended=time.time(), returncode=returncode)
+            save_parts(clone, parts)
         total_s = time.perf_counter() - t0
         if returncode != 0:
-            print(f"the main command failed (exit {returncode}) after {total_s:.0f} s; clone kept: {clone}")
+            print(f"the main command failed (exit {returncode}) after {total_s:.0f} s; clone kept: {clone} "
+                  f"(continue it with --resume {clone})")
             args.keep = True
             return 1
         ws = clone / ".cache" / "quick-check" if args.quick else clone
@@ -180,11 +263,60 @@ def main(argv: list[str] | None = None) -> int:
         times.write_text(json.dumps(stage_times(record, f"reports/benchmarks/{path.name}"), indent=1) + "\n")
         print(f"total {total_s / 60:.1f} min; wrote {path} and {times}")
         return 0
+    except KeyboardInterrupt:
+        args.keep = True  # a stopped run can be continued: python benchmarks/pipeline_time.py --resume CLONE
+        print(f"stopped; continue with: python benchmarks/pipeline_time.py --resume {clone}", flush=True)
+        return 130
     finally:
         if args.keep:
             print(f"clone kept: {clone}")
         else:
             shutil.rmtree(clone, ignore_errors=True)
+
+
+def clone_env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "MLFLOW_TRACKING_URI", "MMFP_PROFILE",
+                                                           "PYTHONPATH")}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if not p.startswith(str(REPO)))  # not this checkout's virtual environment
+    env["MMFP_POURING_DIR"] = pouring_dir()
+    return env
+
+
+def resume(clone: Path, argv: list[str] | None) -> int:
+    """Run the main command again in ``clone`` (kept by a stopped timing), then report all its parts."""
+    parts = load_parts(clone)
+    if parts.get("quick"):
+        raise SystemExit(f"{clone} timed the quick check; resume applies to the whole pipeline")
+    if not (clone / ".venv" / "bin" / "activate").is_file():
+        raise SystemExit(f"{clone} has no .venv: its first part stopped before the install finished; start anew")
+    command = resume_command(parts["command"])
+    print(f"clone: {clone}\ncommand: {command}", flush=True)
+    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None})
+    save_parts(clone, parts)
+    returncode = None
+    try:
+        returncode = run_command(command, clone, clone_env())
+    except KeyboardInterrupt:
+        print(f"stopped; continue with: python benchmarks/pipeline_time.py --resume {clone}", flush=True)
+        return 130
+    finally:
+        parts["parts"][-1].update(ended=time.time(), returncode=returncode)
+        save_parts(clone, parts)
+    if returncode != 0:
+        print(f"the main command failed (exit {returncode}); clone kept: {clone}")
+        return 1
+    last = json.loads((clone / "artifacts" / "pipeline" / "stages.json").read_text())
+    record, total_s, install_s, note = merge_parts(stage_history(clone), last, parts["parts"])
+    seeds = parts.get("seeds")
+    text = report(record, total_s, install_s, parts["command"], command_line("pipeline_time.py", argv), False,
+                  parts["commit"], seeds, note)
+    name = "pipeline" + ("_seeds-" + "-".join(map(str, seeds)) if seeds else "")
+    path = write_report(name, text)
+    times = path.with_suffix(".stages.json")
+    times.write_text(json.dumps(stage_times(record, f"reports/benchmarks/{path.name}"), indent=1) + "\n")
+    print(f"total {total_s / 60:.1f} min in {len(parts['parts'])} parts; wrote {path} and {times}; clone kept: {clone}")
+    return 0
 
 
 if __name__ == "__main__":

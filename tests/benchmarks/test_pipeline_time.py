@@ -81,3 +81,50 @@ def test_stage_times_keep_names_and_times_but_not_the_clone_paths():
     out = pt.stage_times(record, "reports/benchmarks/pipeline.md")
     assert out == {"source": "reports/benchmarks/pipeline.md",
                    "stages": [{"stage": "train@toy2d/fm-0", "wall_s": 12.3, "cpu_s": 11.0}]}
+
+
+def test_resume_command_drops_the_install_steps():
+    pt = load_script("pipeline_time")
+    readme = pt.readme_main_command(REPO_ROOT / "README.md")
+    resumed = pt.resume_command(readme)
+    assert resumed.endswith("mmfp repro") and "pip install" not in resumed and "-m venv" not in resumed
+    assert ". .venv/bin/activate" in resumed
+    with pytest.raises(SystemExit, match="resume command"):
+        pt.resume_command("pip install -e .")
+
+
+def _stage(name, started, wall, rc=0):
+    return {"stage": name, "host": "vm", "pid": 1, "wall_s": wall, "cpu_s": wall, "returncode": rc, "log": "x",
+            "started": started}
+
+
+def test_a_resumed_run_reports_each_stage_from_the_part_that_computed_it(tmp_path):
+    pt = load_script("pipeline_time")
+    first = tmp_path / ".dvc" / "tmp" / "mmfp-repro" / "20261222-053641-aaaaaa"
+    second = tmp_path / ".dvc" / "tmp" / "mmfp-repro" / "20261222-090000-bbbbbb"
+    for folder, rows in ((first, [_stage("resolve", 1100.0, 5.0), _stage("train@t/fm-0", 1105.0, 600.0),
+                                  _stage("train@t/fm-1", 1105.0, 300.0, rc=1)]),   # killed in the first part
+                         (second, [_stage("train@t/fm-0", 9000.0, 2.0), _stage("train@t/fm-1", 9000.0, 500.0)])):
+        folder.mkdir(parents=True)
+        (folder / "stages.jsonl").write_text("".join(__import__("json").dumps(r) + "\n" for r in rows))
+    parts = [{"started": 1000.0, "ended": 2000.0, "returncode": 143},   # 100 s of install, then stages
+             {"started": 8990.0, "ended": 9510.0, "returncode": 0}]
+    last = {"wall_s": 515.0, "final_dvc_repro_s": 9.0, "workers": 2, "scheduler": "local", "cpu_count": 2,
+            "stages": []}
+    record, total, install, note = pt.merge_parts(pt.stage_history(tmp_path), last, parts)
+    assert total == pytest.approx(1000.0 + 520.0) and install == pytest.approx(100.0)
+    assert [(r["stage"], r["wall_s"]) for r in record["stages"]] == [
+        ("resolve", 5.0), ("train@t/fm-0", 600.0), ("train@t/fm-1", 500.0)]   # not the 2 s restore, not the kill
+    assert record["wall_s"] == pytest.approx(total - install)
+    assert "2 parts" in note and "restored 1 stage(s)" in note
+    text = pt.report(record, total, install, "cmd", "python benchmarks/pipeline_time.py --resume x", False,
+                     "0123456789abcdef", None, note)
+    assert note in text and "train@t/fm-1" in text
+
+
+def test_resume_refuses_a_folder_without_a_timing_record(tmp_path):
+    pt = load_script("pipeline_time")
+    with pytest.raises(SystemExit, match="pipeline-time.json"):
+        pt.main(["--resume", str(tmp_path)])
+    with pytest.raises(SystemExit, match="--resume"):
+        pt.main(["--resume", str(tmp_path), "--quick"])
