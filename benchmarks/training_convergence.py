@@ -3,9 +3,9 @@
     python benchmarks/training_convergence.py --tracking-uri sqlite:///mlflow.db   # a workspace after `mmfp repro`
     python benchmarks/training_convergence.py --tracking-uri sqlite:///mlflow.db --metric train/loss
 
-For every finished training run (tags ``task``, ``method``, ``seed``; manifolds, models and latent models) it reads
-the history of ``--metric`` (default ``val/loss``, logged once per epoch) and reports per (task, method), as the
-median over seeds: the step budget, the run's wall seconds, the first step whose loss is within 5 % and 1 % of the
+For every finished training run (tags ``task``, ``method``, ``seed``; manifolds, models, latent models and text
+encoders, whose only loss is ``train/loss``) it reads the history of ``--metric`` (default ``val/loss``, logged once
+per epoch) and reports per (task, method), as the median over seeds: the step budget, the run's wall seconds, the first step whose loss is within 5 % and 1 % of the
 total drop from the first logged value to the last one, and how far above the final loss the loss was at half the
 budget (in % of the total drop). A step budget whose loss reached 99 % of its drop at a third of the steps is a
 candidate for a smaller one; the loss is not the evaluation's accuracy or MMD, so a smaller budget still needs a
@@ -26,6 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import command_line, header, md_table, write_report  # noqa: E402
+
+
+TRAINING_STAGES = ("manifold", "model", "text_encoder")  # the ``stage`` tags of trainings (mmfp/pipeline/runner.py)
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,7 @@ def summarise(steps: list[int], values: list[float]) -> tuple[int, int, float]:
 
 
 def collect(tracking_uri: str, metric: str) -> list[Convergence]:
-    """Every finished run with a ``metric`` history of at least three points whose tag ``stage`` names a training."""
+    """Every finished run with a ``metric`` history of at least three points whose ``stage`` tag is a training's."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=tracking_uri)
@@ -81,7 +84,7 @@ def collect(tracking_uri: str, metric: str) -> list[Convergence]:
         for run in client.search_runs([exp.experiment_id], filter_string="attributes.status = 'FINISHED'",
                                       max_results=50000):
             tags = run.data.tags
-            if "train" not in tags.get("stage", "") and "manifold" not in tags.get("stage", ""):
+            if tags.get("stage") not in TRAINING_STAGES:
                 continue
             history = sorted(client.get_metric_history(run.info.run_id, metric), key=lambda m: m.step)
             if len(history) < 3:

@@ -36,7 +36,7 @@ def test_reads_training_runs_from_an_mlflow_store(tmp_path):
     client = MlflowClient(tracking_uri=uri)
     exp = client.create_experiment("mmfp-toy2d", artifact_location=str(tmp_path / "art"))
     for seed, tail in ((0, 1.0), (1, 1.1)):
-        run = client.create_run(exp, tags={"task": "toy2d", "method": "fm", "seed": str(seed), "stage": "train"})
+        run = client.create_run(exp, tags={"task": "toy2d", "method": "fm", "seed": str(seed), "stage": "model"})
         client.log_param(run.info.run_id, "steps", 400)
         for k, v in enumerate([5.0, 2.0, tail, tail]):
             client.log_metric(run.info.run_id, "val/loss", v, step=100 * (k + 1) - 1)
