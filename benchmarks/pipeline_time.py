@@ -122,8 +122,11 @@ def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dic
     install = max(0.0, first_stage - parts[0]["started"])
     record = {**last, "stages": sorted(computed.values(), key=lambda r: r["started"]), "wall_s": total - install}
     walls = ", ".join(f"{(p['ended'] - p['started']) / 60:.1f} min" for p in parts)
+    commits = [p.get("commit", "")[:12] for p in parts]
+    at = (f" at commits {', '.join(f'`{c}`' for c in commits)} (a resumed part runs the clone's checkout then)"
+          if len(set(commits)) > 1 else "")
     note = (f"Run in {len(parts)} parts (stopped and resumed with `--resume`; part wall times {walls}, added "
-            f"up). The later parts restored {len(restores)} stage(s) that an earlier part had finished from the "
+            f"up){at}. The later parts restored {len(restores)} stage(s) that an earlier part had finished from the "
             f"run-cache, in {sum(r['wall_s'] for r in restores):.0f} s of stage time; the table lists each "
             "stage's computing run.")
     return record, total, install, note
@@ -235,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
             set_seeds(clone / "params.yaml", args.seeds)
         print(f"clone: {clone}\ncommand: {command}", flush=True)
         parts = {"commit": commit, "command": command, "seeds": args.seeds, "quick": args.quick,
-                 "parts": [{"started": time.time(), "ended": None, "returncode": None}]}
+                 "parts": [{"started": time.time(), "ended": None, "returncode": None, "commit": commit}]}
         save_parts(clone, parts)
         t0 = time.perf_counter()
         returncode = None
@@ -292,7 +295,9 @@ def resume(clone: Path, argv: list[str] | None) -> int:
         raise SystemExit(f"{clone} has no .venv: its first part stopped before the install finished; start anew")
     command = resume_command(parts["command"])
     print(f"clone: {clone}\ncommand: {command}", flush=True)
-    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None})
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=clone, capture_output=True, text=True,
+                            check=True).stdout.strip()
+    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None, "commit": commit})
     save_parts(clone, parts)
     returncode = None
     try:

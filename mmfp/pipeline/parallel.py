@@ -227,8 +227,19 @@ def start_forkserver(path: str, env: dict[str, str], cwd: str, timeout: float = 
     return None
 
 
+# Dask's nanny starts every worker with MALLOC_TRIM_THRESHOLD_=65536 (``distributed.nanny.pre-spawn-environ``), to
+# hand freed memory back to the system. Setting it turns off glibc's adaptive mmap threshold: every buffer over
+# 128 kB (most of a stage's tensors) is then a fresh mmap whose pages fault one by one on first touch. Pouring RFM's
+# sampling took 8.0-9.6 s a text that way instead of 1.7-2.0 s, 59 of its 100 CPU seconds in the kernel. The stages
+# (and the warm process they fork from) get glibc's own allocator settings back; their numbers do not change.
+NANNY_ALLOCATOR_ENV = ("MALLOC_TRIM_THRESHOLD_",)
+
+
 def _env(ctx: RunContext) -> dict[str, str]:
-    env = {**os.environ, **ctx.env}
+    """The environment of a worker's stage commands: this process's, less the nanny's allocator setting
+    (:data:`NANNY_ALLOCATOR_ENV`), plus the run's (:attr:`RunContext.env`)."""
+    env = {k: v for k, v in os.environ.items() if k not in NANNY_ALLOCATOR_ENV}
+    env.update(ctx.env)
     if ctx.run_dir in _SERVERS:
         env[FORKSERVER_ENV] = _SERVERS[ctx.run_dir]
     return env

@@ -39,6 +39,34 @@ def test_stages_to_run_follow_their_upstream_stages():
         stages_to_run(graph, ["a"], targets=["zz"])
 
 
+def test_stage_commands_run_without_the_nannys_allocator_setting(monkeypatch, tmp_path):
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's adaptive mmap threshold
+    (every large tensor a fresh mmap, its pages faulted one by one: 4-5x slower sampling). The stage environment
+    drops it and keeps the run's own variables."""
+    ctx = parallel.RunContext(str(tmp_path), str(tmp_path / "cache"), str(tmp_path / "run"), {"MMFP_PROFILE": "quick"})
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    env = parallel._env(ctx)
+    assert "MALLOC_TRIM_THRESHOLD_" not in env and env["MMFP_PROFILE"] == "quick" and env["PATH"] == os.environ["PATH"]
+
+
+def test_a_local_cluster_worker_starts_stage_commands_with_the_default_allocator(tmp_path):
+    from dask.distributed import Client, LocalCluster
+
+    ctx = parallel.RunContext(str(tmp_path), str(tmp_path / "cache"), str(tmp_path / "run"), {})
+    probe = "import os; print(os.environ.get('MALLOC_TRIM_THRESHOLD_', 'unset'))"
+
+    def on_worker() -> tuple[str | None, str]:
+        child = subprocess.run([sys.executable, "-c", probe], env=parallel._env(ctx), capture_output=True,
+                               text=True, check=True)
+        return os.environ.get("MALLOC_TRIM_THRESHOLD_"), child.stdout.strip()
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      memory_limit=0, silence_logs=40) as cluster, Client(cluster) as client:
+        worker_value, stage_value = client.submit(on_worker, pure=False).result(timeout=60)
+    assert worker_value is not None     # the nanny's setting, which the stages must not inherit
+    assert stage_value == "unset"
+
+
 def test_repro_rejects_zero_jobs(capsys):
     from mmfp.cli import main
 
