@@ -327,11 +327,24 @@ class StageFailed(MMFPError):
 
 # ---- the whole run, on the client --------------------------------------------------------------------------------
 
+# The local cluster's own bookkeeping, turned down. Dask's defaults sample each worker's stack every 10 ms (for a
+# dashboard this cluster does not serve), read system metrics every 0.5 s and tick every 20 ms: idle, two workers
+# and this process took 3.0 + 2.9 + 3.7 % of a core, and about 5 % each during a run; with these settings
+# 0.3 + 0.3 + 0.75 %. A cluster given by address keeps its own settings.
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "10s",
+    "distributed.admin.tick.interval": "500ms",
+}
+
+
 def _client(jobs: int, scheduler: str | None):
+    import dask
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler, timeout=30), None
+    dask.config.set(QUIET_CLUSTER)  # before the cluster starts: its nannies hand the config to their workers
     cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
                            memory_limit=0, silence_logs=40)
     return Client(cluster), cluster

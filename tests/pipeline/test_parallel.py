@@ -67,6 +67,21 @@ def test_a_local_cluster_worker_starts_stage_commands_with_the_default_allocator
     assert stage_value == "unset"
 
 
+def test_the_local_cluster_runs_without_its_stack_profiler():
+    import dask
+
+    def settings() -> tuple:
+        return (dask.config.get("distributed.worker.profile.enabled"),
+                dask.config.get("distributed.admin.system-monitor.interval"))
+
+    client, cluster = parallel._client(1, None)
+    try:
+        assert list(client.run(settings).values()) == [(False, "10s")]
+    finally:
+        client.close()
+        cluster.close()
+
+
 def test_repro_rejects_zero_jobs(capsys):
     from mmfp.cli import main
 
