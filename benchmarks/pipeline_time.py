@@ -68,6 +68,11 @@ def stage_kind(stage: str) -> str:
     return stage.split("@")[0]
 
 
+def head_commit(clone: Path) -> str:
+    return subprocess.run(["git", "rev-parse", "HEAD"], cwd=clone, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
 def resume_command(command: str) -> str:
     """The README's main command without its install steps (``python3.11 -m venv``, ``pip install``): what runs
     again in a kept clone whose virtual environment exists."""
@@ -117,6 +122,10 @@ def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dic
             restores.append(r)
         else:
             computed[r["stage"]] = r
+    unended = [k + 1 for k, p in enumerate(parts) if p.get("ended") is None]
+    if unended:
+        raise SystemExit(f"part {unended[0]} of this timing has no end time (its script was killed without a chance "
+                         f"to record it); set its \"ended\" in {PARTS_FILE} from its log, or time the run anew")
     total = sum(p["ended"] - p["started"] for p in parts)
     first_stage = min((r["started"] for r in history), default=parts[0]["started"])
     install = max(0.0, first_stage - parts[0]["started"])
@@ -231,8 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     clone = Path(tempfile.mkdtemp(prefix="mmfp-pipeline-time-"))
     try:
         subprocess.run(["git", "clone", "-q", str(REPO), str(clone)], check=True)
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=clone, capture_output=True, text=True,
-                                check=True).stdout.strip()
+        commit = head_commit(clone)
         env = clone_env()
         if args.seeds:
             set_seeds(clone / "params.yaml", args.seeds)
@@ -295,9 +303,7 @@ def resume(clone: Path, argv: list[str] | None) -> int:
         raise SystemExit(f"{clone} has no .venv: its first part stopped before the install finished; start anew")
     command = resume_command(parts["command"])
     print(f"clone: {clone}\ncommand: {command}", flush=True)
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=clone, capture_output=True, text=True,
-                            check=True).stdout.strip()
-    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None, "commit": commit})
+    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None, "commit": head_commit(clone)})
     save_parts(clone, parts)
     returncode = None
     try:

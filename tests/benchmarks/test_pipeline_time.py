@@ -120,6 +120,8 @@ def test_a_resumed_run_reports_each_stage_from_the_part_that_computed_it(tmp_pat
     text = pt.report(record, total, install, "cmd", "python benchmarks/pipeline_time.py --resume x", False,
                      "0123456789abcdef", None, note)
     assert note in text and "train@t/fm-1" in text
+    with pytest.raises(SystemExit, match="no end time"):
+        pt.merge_parts(pt.stage_history(tmp_path), last, [parts[0], {**parts[1], "ended": None}])
 
 
 def test_resume_refuses_a_folder_without_a_timing_record(tmp_path):
