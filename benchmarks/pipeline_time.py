@@ -21,6 +21,16 @@ runs ``mmfp repro`` there again (the clone's virtual environment, no new install
 restored from the run-cache, not recomputed. The report then adds the parts' wall times (each from the script's
 start to its end, kept in ``CLONE/.dvc/tmp/pipeline-time.json``), lists every stage with the part that computed
 it, and says how long the restores took.
+
+The committed ``dvc.lock`` records the hashes of every output of the run that wrote the tables. In a clone, DVC
+therefore skips a stage whose inputs were rebuilt with those same hashes (an evaluation whose model retrained
+bit-identically: "didn't change, skipping"), and the report counts such stages apart. To time every stage's work,
+
+    python benchmarks/pipeline_time.py --from-scratch       # (also with --resume CLONE: before that part)
+
+removes the clone's ``dvc.lock`` first, so that every stage runs its command. Either way the report ends its
+summary with the reproduction check: whether the run left ``dvc.lock``, ``metrics/`` and ``reports/tables/``
+byte-identical to the commit's.
 """
 
 from __future__ import annotations
@@ -45,6 +55,7 @@ MAIN_COMMAND = "mmfp repro"
 QUICK_COMMAND = "mmfp quick-check"
 PARTS_FILE = Path(".dvc") / "tmp" / "pipeline-time.json"  # in the clone, ignored by git: the parts of one timing
 RUNS_DIR = Path(".dvc") / "tmp" / "mmfp-repro"  # mmfp repro's per-run folders, each with its stages.jsonl
+REPRODUCED = ("dvc.lock", "metrics", "reports/tables")  # committed outputs a run of the same commit must leave as is
 
 
 def readme_main_command(readme: Path) -> str:
@@ -109,19 +120,34 @@ def stage_history(clone: Path) -> list[dict]:
     return sorted(rows, key=lambda r: r["started"])
 
 
+def ran_command(record: dict) -> bool:
+    """Whether a stage record ran the stage's command: not when DVC found its outputs already those its dvc.lock
+    entry records ("didn't change, skipping") or restored them from the run-cache ("is cached - skipping run"),
+    as the last lines of its log (``log_tail``) say. A record without a log tail counts as run."""
+    tail = record.get("log_tail") or ""
+    name = re.escape(record["stage"])
+    return not re.search(rf"Stage '{name}' (didn't change, skipping|is cached - skipping run)", tail)
+
+
 def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dict, float, float, str]:
     """(record, total wall s, install s, a sentence on the parts) for a run stopped and resumed: each stage's
-    record from the part that computed it (its first success); later successes of a stage are run-cache restores.
-    ``last`` is the final part's ``artifacts/pipeline/stages.json``; ``parts`` the started/ended times."""
+    record from the part that computed it (its first success that ran the command, :func:`ran_command`); its other
+    successes are run-cache restores. A stage no part ran (its outputs were current in every part) is listed with
+    its first success. ``last`` is the final part's ``artifacts/pipeline/stages.json``; ``parts`` the
+    started/ended times."""
     computed: dict[str, dict] = {}
     restores = []
     for r in history:
         if r["returncode"] != 0:
             continue
-        if r["stage"] in computed:
-            restores.append(r)
-        else:
+        held = computed.get(r["stage"])
+        if held is None:
             computed[r["stage"]] = r
+        elif ran_command(r) and not ran_command(held):
+            restores.append(held)
+            computed[r["stage"]] = r
+        else:
+            restores.append(r)
     unended = [k + 1 for k, p in enumerate(parts) if p.get("ended") is None]
     if unended:
         raise SystemExit(f"part {unended[0]} of this timing has no end time (its script was killed without a chance "
@@ -141,9 +167,29 @@ def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dic
     return record, total, install, note
 
 
+def reproduction(clone: Path, paths: tuple[str, ...] = REPRODUCED) -> str:
+    """A sentence on whether the run left ``paths`` (dvc.lock, the metrics files, the tables) as committed: the
+    check that a second run of the same commit gives the same numbers."""
+    proc = subprocess.run(["git", "status", "--porcelain", "--", *paths], cwd=clone, capture_output=True, text=True)
+    if proc.returncode != 0:
+        return ""
+    changed = sorted({line[3:].strip() for line in proc.stdout.splitlines() if line.strip()})
+    if not changed:
+        return (f"**Reproduced**: after the run, {', '.join(f'`{p}`' for p in paths)} are byte-identical to the "
+                "commit's (every output hash in `dvc.lock`, every metrics file, every table).")
+    shown = ", ".join(f"`{c}`" for c in changed[:12]) + (f" and {len(changed) - 12} more" if len(changed) > 12 else "")
+    return f"**Not reproduced**: {len(changed)} file(s) differ from the commit's after the run: {shown}."
+
+
 def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,
-           commit: str, seeds: list[int] | None = None, note: str = "") -> str:
+           commit: str, seeds: list[int] | None = None, note: str = "", reproduced: str = "") -> str:
     stages = record["stages"]
+    not_run = [s["stage"] for s in stages if not ran_command(s)]
+    if not_run:
+        note = (note + " " if note else "") + (
+            f"{len(not_run)} stage(s) did not run their command: DVC found their outputs already those the committed "
+            "`dvc.lock` records (the upstream outputs they read had been rebuilt with the same hashes), so their "
+            "times are DVC's check alone.")
     cpu = sum(s["cpu_s"] for s in stages)
     kinds: dict[str, list[dict]] = defaultdict(list)
     for s in stages:
@@ -161,7 +207,7 @@ def report(record: dict, total_s: float, install_s: float, command: str, cmdline
              f"`dvc repro` (every stage restored from the run-cache, dvc.lock written) {record['final_dvc_repro_s']:.0f} s. "
              f"{len(stages)} stages on {record['workers']} worker(s) ({record['scheduler']}), {record['cpu_count']} "
              f"logical CPUs; stage CPU {cpu / 60:.1f} min in all ({cpu / max(record['wall_s'], 1e-9):.2f} cores busy "
-             "on average).", "", *([note, ""] if note else []),
+             "on average).", "", *([note, ""] if note else []), *([reproduced, ""] if reproduced else []),
              "Each stage's time is its `dvc repro <stage>` in a worker's workspace: DVC's own work (restoring "
              "upstream outputs from the run-cache, hashing, the lock file) plus the stage command.", "",
              "## By kind of stage", "",
@@ -227,13 +273,17 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated seeds instead of params.yaml's (e.g. 0): a cheaper measuring run")
     ap.add_argument("--resume", type=Path, metavar="CLONE",
                     help="run the main command again in a clone kept by a stopped timing and report all parts")
+    ap.add_argument("--from-scratch", action="store_true",
+                    help="remove the clone's committed dvc.lock first, so that every stage runs its command (not "
+                         "only those whose inputs differ from the committed run's); then check that the run "
+                         "rewrote dvc.lock, the metrics and the tables byte for byte")
     args = ap.parse_args(argv)
-    if args.quick and args.seeds:
-        raise SystemExit("--seeds applies to the whole pipeline, not to --quick")
+    if args.quick and (args.seeds or args.from_scratch):
+        raise SystemExit("--seeds and --from-scratch apply to the whole pipeline, not to --quick")
     if args.resume and (args.quick or args.seeds):
         raise SystemExit("--resume continues a kept clone as it was started; give no --quick or --seeds with it")
     if args.resume:
-        return resume(args.resume.resolve(), argv)
+        return resume(args.resume.resolve(), argv, args.from_scratch)
     command = readme_main_command(REPO / "README.md")
     if args.quick:
         command = command.removesuffix(MAIN_COMMAND) + QUICK_COMMAND
@@ -244,9 +294,12 @@ def main(argv: list[str] | None = None) -> int:
         env = clone_env()
         if args.seeds:
             set_seeds(clone / "params.yaml", args.seeds)
+        if args.from_scratch:
+            (clone / "dvc.lock").unlink(missing_ok=True)
         print(f"clone: {clone}\ncommand: {command}", flush=True)
         parts = {"commit": commit, "command": command, "seeds": args.seeds, "quick": args.quick,
-                 "parts": [{"started": time.time(), "ended": None, "returncode": None, "commit": commit}]}
+                 "parts": [{"started": time.time(), "ended": None, "returncode": None, "commit": commit,
+                            "from_scratch": args.from_scratch}]}
         save_parts(clone, parts)
         t0 = time.perf_counter()
         returncode = None
@@ -264,8 +317,9 @@ def main(argv: list[str] | None = None) -> int:
         ws = clone / ".cache" / "quick-check" if args.quick else clone
         record = json.loads((ws / "artifacts" / "pipeline" / "stages.json").read_text())
         install_s = total_s - record["wall_s"]  # venv, pip install and the start of the command
+        checked = "" if args.quick or args.seeds else reproduction(clone)
         text = report(record, total_s, install_s, command, command_line("pipeline_time.py", argv), args.quick, commit,
-                      args.seeds)
+                      args.seeds, scratch_note(parts["parts"]), checked)
         name = "pipeline_quick" if args.quick else "pipeline"
         if args.seeds:
             name += "_seeds-" + "-".join(map(str, args.seeds))
@@ -294,8 +348,20 @@ def clone_env() -> dict[str, str]:
     return env
 
 
-def resume(clone: Path, argv: list[str] | None) -> int:
-    """Run the main command again in ``clone`` (kept by a stopped timing), then report all its parts."""
+def scratch_note(parts: list[dict]) -> str:
+    """A sentence naming the parts that started with the committed dvc.lock removed (``--from-scratch``)."""
+    marked = [k + 1 for k, p in enumerate(parts) if p.get("from_scratch")]
+    if not marked:
+        return ""
+    which = "The run" if len(parts) == 1 else f"Part(s) {', '.join(map(str, marked))}"
+    return (f"{which} started with the clone's committed `dvc.lock` removed (`--from-scratch`), so every stage not "
+            "in the clone's own run-cache ran its command.")
+
+
+def resume(clone: Path, argv: list[str] | None, from_scratch: bool = False) -> int:
+    """Run the main command again in ``clone`` (kept by a stopped timing), then report all its parts; with
+    ``from_scratch``, remove the clone's dvc.lock first (stages the earlier parts ran are still restored from the
+    run-cache; stages they skipped as unchanged now run)."""
     parts = load_parts(clone)
     if parts.get("quick"):
         raise SystemExit(f"{clone} timed the quick check; resume applies to the whole pipeline")
@@ -303,7 +369,10 @@ def resume(clone: Path, argv: list[str] | None) -> int:
         raise SystemExit(f"{clone} has no .venv: its first part stopped before the install finished; start anew")
     command = resume_command(parts["command"])
     print(f"clone: {clone}\ncommand: {command}", flush=True)
-    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None, "commit": head_commit(clone)})
+    if from_scratch:
+        (clone / "dvc.lock").unlink(missing_ok=True)
+    parts["parts"].append({"started": time.time(), "ended": None, "returncode": None, "commit": head_commit(clone),
+                           "from_scratch": from_scratch})
     save_parts(clone, parts)
     returncode = None
     try:
@@ -320,8 +389,10 @@ def resume(clone: Path, argv: list[str] | None) -> int:
     last = json.loads((clone / "artifacts" / "pipeline" / "stages.json").read_text())
     record, total_s, install_s, note = merge_parts(stage_history(clone), last, parts["parts"])
     seeds = parts.get("seeds")
+    note = " ".join(x for x in (note, scratch_note(parts["parts"])) if x)
+    checked = "" if seeds else reproduction(clone)
     text = report(record, total_s, install_s, parts["command"], command_line("pipeline_time.py", argv), False,
-                  parts["commit"], seeds, note)
+                  parts["commit"], seeds, note, checked)
     name = "pipeline" + ("_seeds-" + "-".join(map(str, seeds)) if seeds else "")
     path = write_report(name, text)
     times = path.with_suffix(".stages.json")

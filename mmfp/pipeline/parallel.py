@@ -234,11 +234,25 @@ def start_forkserver(path: str, env: dict[str, str], cwd: str, timeout: float = 
 # (and the warm process they fork from) get glibc's own allocator settings back; their numbers do not change.
 NANNY_ALLOCATOR_ENV = ("MALLOC_TRIM_THRESHOLD_",)
 
+# Even glibc's defaults page-fault a lot here: its adaptive threshold sends a buffer to mmap until one of that size
+# has been freed, and it hands the top of the heap back to the system whenever 128 kB or more is free there, so the
+# sampler's and the optimiser's large temporaries keep faulting fresh pages in. The stages instead keep buffers up
+# to 64 MB on the heap, grow it 64 MB at a time and give memory back only above 512 MB free (mallopt(3)): fewer
+# page faults and less kernel time, the same numbers (tensor memory stays 64-byte aligned, PyTorch's own
+# alignment). Measured in docs/benchmarks.md ("Allocator settings of the stages").
+STAGE_ALLOCATOR_ENV = {
+    "MALLOC_MMAP_THRESHOLD_": str(64 << 20),
+    "MALLOC_TOP_PAD_": str(64 << 20),
+    "MALLOC_TRIM_THRESHOLD_": str(512 << 20),
+}
+
 
 def _env(ctx: RunContext) -> dict[str, str]:
-    """The environment of a worker's stage commands: this process's, less the nanny's allocator setting
-    (:data:`NANNY_ALLOCATOR_ENV`), plus the run's (:attr:`RunContext.env`)."""
+    """The environment of a worker's stage commands: this process's, with the stages' allocator settings
+    (:data:`STAGE_ALLOCATOR_ENV`) in place of the nanny's (:data:`NANNY_ALLOCATOR_ENV`), plus the run's
+    (:attr:`RunContext.env`)."""
     env = {k: v for k, v in os.environ.items() if k not in NANNY_ALLOCATOR_ENV}
+    env.update(STAGE_ALLOCATOR_ENV)
     env.update(ctx.env)
     if ctx.run_dir in _SERVERS:
         env[FORKSERVER_ENV] = _SERVERS[ctx.run_dir]

@@ -130,3 +130,64 @@ def test_resume_refuses_a_folder_without_a_timing_record(tmp_path):
         pt.main(["--resume", str(tmp_path)])
     with pytest.raises(SystemExit, match="--resume"):
         pt.main(["--resume", str(tmp_path), "--quick"])
+
+
+def test_a_stage_dvc_skipped_as_unchanged_did_not_run_its_command():
+    pt = load_script("pipeline_time")
+    tail = ("Stage 'train@w/ddpm-1' is cached - skipping run, checking out outputs\n\n"
+            "Stage 'evaluate@w/ddpm-1' didn't change, skipping\nUse `dvc push` to send your updates to remote storage.")
+    assert not pt.ran_command({"stage": "evaluate@w/ddpm-1", "log_tail": tail})
+    assert not pt.ran_command({"stage": "train@w/ddpm-1", "log_tail": tail})  # restored from the run-cache
+    assert pt.ran_command({"stage": "train@w/ddpm-2", "log_tail": tail})     # only its upstream stages skipped
+    assert pt.ran_command({"stage": "evaluate@w/ddpm-1"})                   # no log tail recorded
+
+
+def test_a_later_part_that_ran_a_skipped_stage_is_its_computing_run(tmp_path):
+    pt = load_script("pipeline_time")
+    skip = "Stage 'evaluate@t/fm-0' didn't change, skipping\n"
+    first = tmp_path / ".dvc" / "tmp" / "mmfp-repro" / "20261222-053641-aaaaaa"
+    second = tmp_path / ".dvc" / "tmp" / "mmfp-repro" / "20261222-090000-bbbbbb"
+    for folder, rows in ((first, [{**_stage("evaluate@t/fm-0", 1100.0, 2.5), "log_tail": skip},
+                                  {**_stage("evaluate@t/fm-1", 1100.0, 2.5), "log_tail": skip.replace("0", "1")}]),
+                         (second, [_stage("evaluate@t/fm-0", 9000.0, 300.0)])):
+        folder.mkdir(parents=True)
+        (folder / "stages.jsonl").write_text("".join(__import__("json").dumps(r) + "\n" for r in rows))
+    parts = [{"started": 1000.0, "ended": 1200.0, "returncode": 0},
+             {"started": 8990.0, "ended": 9310.0, "returncode": 0, "from_scratch": True}]
+    last = {"wall_s": 315.0, "final_dvc_repro_s": 9.0, "workers": 2, "scheduler": "local", "cpu_count": 2,
+            "stages": []}
+    record, total, install, note = pt.merge_parts(pt.stage_history(tmp_path), last, parts)
+    assert [(r["stage"], r["wall_s"]) for r in record["stages"]] == [("evaluate@t/fm-1", 2.5), ("evaluate@t/fm-0", 300.0)]
+    assert "restored 1 stage(s)" in note
+    scratch = pt.scratch_note(parts)
+    assert "Part(s) 2" in scratch and "--from-scratch" in scratch
+    text = pt.report(record, total, install, "cmd", "python benchmarks/pipeline_time.py --resume x", False,
+                     "0123456789abcdef", None, note + " " + scratch)
+    assert "1 stage(s) did not run their command" in text and scratch in text
+
+
+def test_the_reproduction_check_names_the_outputs_that_differ_from_the_commit(tmp_path):
+    pt = load_script("pipeline_time")
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "metrics").mkdir()
+    (tmp_path / "dvc.lock").write_text("schema: '2.0'\n")
+    (tmp_path / "metrics" / "a.json").write_text("{}\n")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "run")
+    assert pt.reproduction(tmp_path).startswith("**Reproduced**")
+    (tmp_path / "dvc.lock").unlink()                       # --from-scratch, then the run rewrites it identically
+    (tmp_path / "dvc.lock").write_text("schema: '2.0'\n")
+    assert pt.reproduction(tmp_path).startswith("**Reproduced**")
+    (tmp_path / "metrics" / "a.json").write_text('{"mmd": 1}\n')
+    out = pt.reproduction(tmp_path)
+    assert out.startswith("**Not reproduced**: 1 file(s)") and "`metrics/a.json`" in out
+
+
+def test_from_scratch_is_refused_with_the_quick_check():
+    pt = load_script("pipeline_time")
+    with pytest.raises(SystemExit, match="--from-scratch"):
+        pt.main(["--quick", "--from-scratch"])

@@ -39,17 +39,19 @@ def test_stages_to_run_follow_their_upstream_stages():
         stages_to_run(graph, ["a"], targets=["zz"])
 
 
-def test_stage_commands_run_without_the_nannys_allocator_setting(monkeypatch, tmp_path):
-    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_ in its workers, which turns off glibc's adaptive mmap threshold
-    (every large tensor a fresh mmap, its pages faulted one by one: 4-5x slower sampling). The stage environment
-    drops it and keeps the run's own variables."""
+def test_stage_commands_run_with_the_stage_allocator_settings_not_the_nannys(monkeypatch, tmp_path):
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's adaptive mmap
+    threshold (every large tensor a fresh mmap, its pages faulted one by one: 4-5x slower sampling). The stage
+    environment replaces it with the stages' own settings and keeps the run's variables."""
     ctx = parallel.RunContext(str(tmp_path), str(tmp_path / "cache"), str(tmp_path / "run"), {"MMFP_PROFILE": "quick"})
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
     env = parallel._env(ctx)
-    assert "MALLOC_TRIM_THRESHOLD_" not in env and env["MMFP_PROFILE"] == "quick" and env["PATH"] == os.environ["PATH"]
+    assert env["MALLOC_TRIM_THRESHOLD_"] == str(512 << 20)
+    assert {k: env[k] for k in parallel.STAGE_ALLOCATOR_ENV} == parallel.STAGE_ALLOCATOR_ENV
+    assert env["MMFP_PROFILE"] == "quick" and env["PATH"] == os.environ["PATH"]
 
 
-def test_a_local_cluster_worker_starts_stage_commands_with_the_default_allocator(tmp_path):
+def test_a_local_cluster_worker_starts_stage_commands_with_the_stage_allocator_settings(tmp_path):
     from dask.distributed import Client, LocalCluster
 
     ctx = parallel.RunContext(str(tmp_path), str(tmp_path / "cache"), str(tmp_path / "run"), {})
@@ -63,8 +65,22 @@ def test_a_local_cluster_worker_starts_stage_commands_with_the_default_allocator
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
                       memory_limit=0, silence_logs=40) as cluster, Client(cluster) as client:
         worker_value, stage_value = client.submit(on_worker, pure=False).result(timeout=60)
-    assert worker_value is not None     # the nanny's setting, which the stages must not inherit
-    assert stage_value == "unset"
+    assert worker_value is not None and worker_value != stage_value  # the nanny's setting, not inherited
+    assert stage_value == parallel.STAGE_ALLOCATOR_ENV["MALLOC_TRIM_THRESHOLD_"]
+
+
+def test_the_stage_allocator_settings_change_no_number(tmp_path):
+    """The same seeded computation gives bit-identical tensors under glibc's defaults and the stage settings."""
+    probe = ("import torch, hashlib; torch.manual_seed(0); torch.set_num_threads(1); "
+             "net = torch.nn.Sequential(torch.nn.Linear(2000, 512), torch.nn.ELU(), torch.nn.Linear(512, 2000)); "
+             "x = torch.randn(300, 2000); opt = torch.optim.Adam(net.parameters())\n"
+             "for _ in range(5):\n"
+             "    opt.zero_grad(); loss = ((net(x) - x) ** 2).mean(); loss.backward(); opt.step()\n"
+             "print(hashlib.sha256(net(x).detach().numpy().tobytes()).hexdigest())")
+    plain = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    outs = [subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True).stdout
+            for env in (plain, {**plain, **parallel.STAGE_ALLOCATOR_ENV})]
+    assert outs[0] == outs[1] and len(outs[0].strip()) == 64
 
 
 def test_the_local_cluster_runs_without_its_stack_profiler():
