@@ -29,8 +29,8 @@ bit-identically: "didn't change, skipping"), and the report counts such stages a
     python benchmarks/pipeline_time.py --from-scratch       # (also with --resume CLONE: before that part)
 
 removes the clone's ``dvc.lock`` first, so that every stage runs its command. Either way the report ends its
-summary with the reproduction check: whether the run left ``dvc.lock``, ``metrics/`` and ``reports/tables/``
-byte-identical to the commit's.
+summary with the reproduction check: whether the run left ``metrics/`` and ``reports/tables/`` byte-identical to
+the commit's, with every stage's output hashes in ``dvc.lock`` the ones the commit records.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ MAIN_COMMAND = "mmfp repro"
 QUICK_COMMAND = "mmfp quick-check"
 PARTS_FILE = Path(".dvc") / "tmp" / "pipeline-time.json"  # in the clone, ignored by git: the parts of one timing
 RUNS_DIR = Path(".dvc") / "tmp" / "mmfp-repro"  # mmfp repro's per-run folders, each with its stages.jsonl
-REPRODUCED = ("dvc.lock", "metrics", "reports/tables")  # committed outputs a run of the same commit must leave as is
+REPRODUCED_FILES = ("metrics", "reports/tables")  # committed results a run of the same commit must leave as is
 
 
 def readme_main_command(readme: Path) -> str:
@@ -167,18 +167,56 @@ def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dic
     return record, total, install, note
 
 
-def reproduction(clone: Path, paths: tuple[str, ...] = REPRODUCED) -> str:
-    """A sentence on whether the run left ``paths`` (dvc.lock, the metrics files, the tables) as committed: the
-    check that a second run of the same commit gives the same numbers."""
-    proc = subprocess.run(["git", "status", "--porcelain", "--", *paths], cwd=clone, capture_output=True, text=True)
-    if proc.returncode != 0:
+def lock_outputs(text: str) -> dict[str, dict[str, str]]:
+    """``{stage: {output path: md5}}`` of a ``dvc.lock``'s text."""
+    import yaml
+
+    stages = (yaml.safe_load(text) or {}).get("stages") or {}
+    return {name: {o["path"]: str(o.get("md5")) for o in body.get("outs") or []} for name, body in stages.items()}
+
+
+def reproduction(clone: Path, files: tuple[str, ...] = REPRODUCED_FILES) -> str:
+    """A sentence on whether the run reproduced the commit's results: ``files`` (the metrics files, the tables)
+    byte-identical to the commit's, and every output hash of every stage in ``dvc.lock`` the same. A stage whose
+    recorded input hashes alone differ (e.g. the resolved files of a commit that changed only what they hash) is
+    reproduced and counted apart."""
+    proc = subprocess.run(["git", "status", "--porcelain", "--", *files], cwd=clone, capture_output=True, text=True)
+    committed = subprocess.run(["git", "show", "HEAD:dvc.lock"], cwd=clone, capture_output=True, text=True)
+    lock = clone / "dvc.lock"
+    if proc.returncode != 0 or committed.returncode != 0 or not lock.is_file():
         return ""
     changed = sorted({line[3:].strip() for line in proc.stdout.splitlines() if line.strip()})
-    if not changed:
-        return (f"**Reproduced**: after the run, {', '.join(f'`{p}`' for p in paths)} are byte-identical to the "
-                "commit's (every output hash in `dvc.lock`, every metrics file, every table).")
-    shown = ", ".join(f"`{c}`" for c in changed[:12]) + (f" and {len(changed) - 12} more" if len(changed) > 12 else "")
-    return f"**Not reproduced**: {len(changed)} file(s) differ from the commit's after the run: {shown}."
+    before, after = lock_outputs(committed.stdout), lock_outputs(lock.read_text())
+    differ = sorted(name for name in before.keys() | after.keys() if before.get(name) != after.get(name))
+    deps_only = 0
+    if not differ and committed.stdout != lock.read_text():
+        deps_only = sum(1 for a, b in zip(_lock_stage_texts(committed.stdout), _lock_stage_texts(lock.read_text()))
+                        if a != b)
+    if not changed and not differ:
+        out = (f"**Reproduced**: after the run every metrics file and table (`{'`, `'.join(files)}`) is "
+               f"byte-identical to the commit's, and every output hash of the {len(after)} stages in `dvc.lock` is "
+               "the one the commit records")
+        if deps_only:
+            out += (f"; {deps_only} stage(s) of `dvc.lock` record other input hashes (what they read was resolved "
+                    "anew), with the same outputs")
+        return out + "."
+    def shown(items: list[str]) -> str:
+        return ", ".join(f"`{c}`" for c in items[:12]) + (f" and {len(items) - 12} more" if len(items) > 12 else "")
+
+    parts = []
+    if changed:
+        parts.append(f"{len(changed)} file(s) differ from the commit's: {shown(changed)}")
+    if differ:
+        parts.append(f"{len(differ)} stage(s) of `dvc.lock` have other output hashes: {shown(differ)}")
+    return "**Not reproduced**: " + "; ".join(parts) + "."
+
+
+def _lock_stage_texts(text: str) -> list[str]:
+    """A ``dvc.lock``'s stages, each as its canonical JSON, in name order."""
+    import yaml
+
+    stages = (yaml.safe_load(text) or {}).get("stages") or {}
+    return [json.dumps(stages[name], sort_keys=True) for name in sorted(stages)]
 
 
 def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,

@@ -260,7 +260,7 @@ def task_input_files(params: Mapping[str, Any], name: str, root: Path = REPO_ROO
     """Files and folders a task reads besides code and params: ``Task.input_files()`` when the task defines it;
     else its text file ``mmfp/tasks/textdata/<name>.json`` and phrasebook (``<name>.phrasebook.json``), an imported
     task's folder, and every existing path
-    named by a ``*_dir`` / ``*_file`` / ``*_path`` key of its configuration."""
+    named by a ``*_dir`` / ``*_file`` / ``*_path`` key of its configuration (:func:`_configured_path`)."""
     from mmfp.config import resolve_path
 
     task = _task(params, name)
@@ -277,10 +277,20 @@ def task_input_files(params: Mapping[str, Any], name: str, root: Path = REPO_ROO
     cfg = params.get("tasks", {}).get(name) or {}
     for key, value in (cfg.items() if isinstance(cfg, Mapping) else []):
         if isinstance(value, str) and key.endswith(("_dir", "_file", "_path")):
-            p = resolve_path(params, value)
+            p = _configured_path(task, params, key, value)
             if p.exists():
                 found.append(p)
     return found
+
+
+def _configured_path(task: Any, params: Mapping[str, Any], key: str, value: str) -> Path:
+    """The path a task reads for its ``key``: the task's own method of that name where it has one (e.g.
+    ``PouringTask.data_dir()``, which honours ``$MMFP_POURING_DIR``), so that the files hashed are the files the
+    stage reads wherever the data lie; else ``value`` relative to the params file."""
+    own = getattr(task, key, None)
+    if callable(own):
+        return Path(own())
+    return resolve_path(params, value)
 
 
 def task_inputs(params: Mapping[str, Any], name: str, root: Path = REPO_ROOT) -> dict[str, str]:

@@ -166,6 +166,19 @@ def test_a_later_part_that_ran_a_skipped_stage_is_its_computing_run(tmp_path):
     assert "1 stage(s) did not run their command" in text and scratch in text
 
 
+LOCK = """schema: '2.0'
+stages:
+  train:
+    cmd: mmfp train
+    deps:
+    - path: artifacts/resolved/toy2d/ddpm.json
+      md5: {dep}
+    outs:
+    - path: artifacts/models/toy2d/ddpm
+      md5: {out}.dir
+"""
+
+
 def test_the_reproduction_check_names_the_outputs_that_differ_from_the_commit(tmp_path):
     pt = load_script("pipeline_time")
 
@@ -174,14 +187,22 @@ def test_the_reproduction_check_names_the_outputs_that_differ_from_the_commit(tm
 
     git("init", "-q")
     (tmp_path / "metrics").mkdir()
-    (tmp_path / "dvc.lock").write_text("schema: '2.0'\n")
+    (tmp_path / "dvc.lock").write_text(LOCK.format(dep="d1", out="o1"))
     (tmp_path / "metrics" / "a.json").write_text("{}\n")
     git("add", "-A")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "run")
-    assert pt.reproduction(tmp_path).startswith("**Reproduced**")
+    out = pt.reproduction(tmp_path)
+    assert out.startswith("**Reproduced**") and "other input hashes" not in out
     (tmp_path / "dvc.lock").unlink()                       # --from-scratch, then the run rewrites it identically
-    (tmp_path / "dvc.lock").write_text("schema: '2.0'\n")
+    (tmp_path / "dvc.lock").write_text(LOCK.format(dep="d1", out="o1"))
     assert pt.reproduction(tmp_path).startswith("**Reproduced**")
+    (tmp_path / "dvc.lock").write_text(LOCK.format(dep="d2", out="o1"))  # an input resolved anew, the same model
+    out = pt.reproduction(tmp_path)
+    assert out.startswith("**Reproduced**") and "1 stage(s) of `dvc.lock` record other input hashes" in out
+    (tmp_path / "dvc.lock").write_text(LOCK.format(dep="d1", out="o2"))  # another model
+    out = pt.reproduction(tmp_path)
+    assert out.startswith("**Not reproduced**: 1 stage(s) of `dvc.lock` have other output hashes: `train`")
+    (tmp_path / "dvc.lock").write_text(LOCK.format(dep="d1", out="o1"))
     (tmp_path / "metrics" / "a.json").write_text('{"mmd": 1}\n')
     out = pt.reproduction(tmp_path)
     assert out.startswith("**Not reproduced**: 1 file(s)") and "`metrics/a.json`" in out

@@ -203,6 +203,30 @@ def test_resolved_files_change_exactly_where_their_inputs_do(tmp_path, params):
     assert _resolve(tmp_path, ["methods.ddpm.toy2d.lr=0.5"]) == {"toy2d/ddpm.json"}
 
 
+def test_resolved_data_inputs_are_the_files_the_stage_reads_wherever_they_lie(tmp_path, monkeypatch):
+    """The pouring data are read in place from ``$MMFP_POURING_DIR`` when it is set (a clone outside the project
+    folder): the resolved file hashes that folder, under a name that does not depend on where it lies, and
+    changes when a file in it does."""
+    work = tmp_path / "work"
+    work.mkdir()
+    _copy_sources(work)
+    for where in ("a", "b"):
+        data = tmp_path / where / "pouring"
+        data.mkdir(parents=True)
+        (data / "pouring.npz").write_bytes(b"demonstrations")
+        (data / "texts.json").write_text("[]")
+    hashed = {}
+    for where in ("a", "b"):
+        monkeypatch.setenv("MMFP_POURING_DIR", str(tmp_path / where / "pouring"))
+        _resolve(work)
+        blob = json.loads((work / "artifacts/resolved/pouring/data.json").read_text())
+        hashed[where] = {k: v for k, v in blob["inputs"].items() if k.startswith("external:")}
+    assert set(hashed["a"]) == {"external:pouring/pouring.npz", "external:pouring/texts.json"}
+    assert hashed["a"] == hashed["b"]  # the same data elsewhere: the same resolved file
+    (tmp_path / "b" / "pouring" / "pouring.npz").write_bytes(b"other demonstrations")
+    assert "pouring/data.json" in _resolve(work)
+
+
 def test_dvc_status_reports_the_stages_a_code_change_makes_stale(tmp_path):
     """In a copy of the repository: record resolve and two train stages, change a module only one of the two
     methods imports, resolve again: ``dvc status`` names that train stage, not the other."""
