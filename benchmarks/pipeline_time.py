@@ -167,12 +167,16 @@ def merge_parts(history: list[dict], last: dict, parts: list[dict]) -> tuple[dic
     return record, total, install, note
 
 
-def lock_outputs(text: str) -> dict[str, dict[str, str]]:
-    """``{stage: {output path: md5}}`` of a ``dvc.lock``'s text."""
+def lock_stages(text: str) -> dict[str, dict]:
+    """The stage entries of a ``dvc.lock``'s text, by name."""
     import yaml
 
-    stages = (yaml.safe_load(text) or {}).get("stages") or {}
-    return {name: {o["path"]: str(o.get("md5")) for o in body.get("outs") or []} for name, body in stages.items()}
+    return (yaml.safe_load(text) or {}).get("stages") or {}
+
+
+def _outputs(entry: dict | None) -> dict[str, str]:
+    """``{output path: md5}`` of one ``dvc.lock`` stage entry."""
+    return {o["path"]: str(o.get("md5")) for o in (entry or {}).get("outs") or []}
 
 
 def reproduction(clone: Path, files: tuple[str, ...] = REPRODUCED_FILES) -> str:
@@ -186,37 +190,28 @@ def reproduction(clone: Path, files: tuple[str, ...] = REPRODUCED_FILES) -> str:
     if proc.returncode != 0 or committed.returncode != 0 or not lock.is_file():
         return ""
     changed = sorted({line[3:].strip() for line in proc.stdout.splitlines() if line.strip()})
-    before, after = lock_outputs(committed.stdout), lock_outputs(lock.read_text())
-    differ = sorted(name for name in before.keys() | after.keys() if before.get(name) != after.get(name))
-    deps_only = 0
-    if not differ and committed.stdout != lock.read_text():
-        deps_only = sum(1 for a, b in zip(_lock_stage_texts(committed.stdout), _lock_stage_texts(lock.read_text()))
-                        if a != b)
+    before, after = lock_stages(committed.stdout), lock_stages(lock.read_text())
+    names = before.keys() | after.keys()
+    differ = sorted(n for n in names if _outputs(before.get(n)) != _outputs(after.get(n)))
+    inputs_only = sum(1 for n in names if before.get(n) != after.get(n)) - len(differ)
+
+    def shown(items: list[str]) -> str:
+        return ", ".join(f"`{c}`" for c in items[:12]) + (f" and {len(items) - 12} more" if len(items) > 12 else "")
+
     if not changed and not differ:
         out = (f"**Reproduced**: after the run every metrics file and table (`{'`, `'.join(files)}`) is "
                f"byte-identical to the commit's, and every output hash of the {len(after)} stages in `dvc.lock` is "
                "the one the commit records")
-        if deps_only:
-            out += (f"; {deps_only} stage(s) of `dvc.lock` record other input hashes (what they read was resolved "
+        if inputs_only:
+            out += (f"; {inputs_only} stage(s) of `dvc.lock` record other input hashes (what they read was resolved "
                     "anew), with the same outputs")
         return out + "."
-    def shown(items: list[str]) -> str:
-        return ", ".join(f"`{c}`" for c in items[:12]) + (f" and {len(items) - 12} more" if len(items) > 12 else "")
-
     parts = []
     if changed:
         parts.append(f"{len(changed)} file(s) differ from the commit's: {shown(changed)}")
     if differ:
         parts.append(f"{len(differ)} stage(s) of `dvc.lock` have other output hashes: {shown(differ)}")
     return "**Not reproduced**: " + "; ".join(parts) + "."
-
-
-def _lock_stage_texts(text: str) -> list[str]:
-    """A ``dvc.lock``'s stages, each as its canonical JSON, in name order."""
-    import yaml
-
-    stages = (yaml.safe_load(text) or {}).get("stages") or {}
-    return [json.dumps(stages[name], sort_keys=True) for name in sorted(stages)]
 
 
 def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,
@@ -313,8 +308,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="run the main command again in a clone kept by a stopped timing and report all parts")
     ap.add_argument("--from-scratch", action="store_true",
                     help="remove the clone's committed dvc.lock first, so that every stage runs its command (not "
-                         "only those whose inputs differ from the committed run's); then check that the run "
-                         "rewrote dvc.lock, the metrics and the tables byte for byte")
+                         "only those whose inputs differ from the committed run's); the reproduction check then "
+                         "compares the rewritten dvc.lock's output hashes, the metrics and the tables with the "
+                         "commit's")
     args = ap.parse_args(argv)
     if args.quick and (args.seeds or args.from_scratch):
         raise SystemExit("--seeds and --from-scratch apply to the whole pipeline, not to --quick")
