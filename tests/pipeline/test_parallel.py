@@ -242,8 +242,10 @@ def test_quick_check_leaves_the_workspace_alone(tmp_path):
     """``mmfp quick-check`` in a repository: its own workspace, DVC cache and MLflow store; the repository's
     metrics, dvc.lock and MLflow store are not written."""
     repo = _make_repo(tmp_path / "repo", tmp_path, profile="none")
+    committed_lock = (repo / "dvc.lock").is_file()
     before = {p: hashlib.sha256((repo / p).read_bytes()).hexdigest()
-              for p in ("params.yaml", *[str(f.relative_to(repo)) for f in (repo / "metrics").rglob("*.json")])}
+              for p in ("params.yaml", *(["dvc.lock"] if committed_lock else []),
+                        *[str(f.relative_to(repo)) for f in (repo / "metrics").rglob("*.json")])}
     r = _run([str(BIN / "mmfp"), "quick-check", "--jobs", "2"], repo)
     assert "quick-check tables" in r.stdout
     ws = repo / ".cache" / "quick-check"
@@ -253,6 +255,7 @@ def test_quick_check_leaves_the_workspace_alone(tmp_path):
     assert seeds == {"seed0.json"}, seeds  # the quick run's seed only, not the repository's committed seeds
     after = {p: hashlib.sha256((repo / p).read_bytes()).hexdigest() for p in before}
     assert after == before
-    assert not (repo / "dvc.lock").exists() and not (repo / "mlflow.db").exists()
+    assert (repo / "dvc.lock").exists() == committed_lock  # a committed lock stays as it was (hashed above)
+    assert not (repo / "mlflow.db").exists()
     assert not (repo / ".dvc" / "cache").exists()
     assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
