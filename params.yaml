@@ -208,6 +208,9 @@ methods:
       # the fine-tuned encoder separates the attribute values, h squeezes them into text_dim), or "tau", the
       # nearest in tau space (docs/robustness.md, "Where an outlying sentence is sent")
       support_anchor: text
+      # where it is moved: "anchor", the training text's own tau (the sentence is read as that text), or "boundary",
+      # the nearest point of the ball of radius r around it (docs/robustness.md, "Where on the ball")
+      support_target: anchor
       # beyond the paper: a supervised contrast on tau over texts and paraphrases grouped by the attribute values
       # they name (pull the same request together, push others beyond the margin); 0 = off. Seed 0, held-out
       # paraphrases: toy2d passage 96.8 -> 100 %, pouring both 87.5 -> 89.4 % (docs/robustness.md)

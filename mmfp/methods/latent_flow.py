@@ -24,6 +24,7 @@ from mmfp.methods.text_conditioning import TextEmbedding, attribute_contrast, pa
 
 TEXT_SUPPORT_MODES = ("off", "score", "project")
 SUPPORT_ANCHORS = ("text", "tau")
+SUPPORT_TARGETS = ("boundary", "anchor")
 
 
 @dataclass
@@ -43,6 +44,9 @@ class LatentFlowConfig(MethodConfig):
     # which training text an out-of-distribution tau is moved to: "text" (the one whose encoder vector is nearest,
     # cosine) or "tau" (the nearest in tau space)
     support_anchor: str = "text"
+    # where that tau is moved: "boundary" (the nearest point of the ball of radius r around the anchor) or "anchor"
+    # (the anchor itself: the outlying text is treated as that training text)
+    support_target: str = "boundary"
     # beyond the paper: weight of a supervised contrast on tau over training texts and paraphrases grouped by the
     # attribute values they name (mmfp.methods.text_conditioning.attribute_contrast; 0 = off), and its margin
     attribute_weight: float = 0.0
@@ -64,6 +68,8 @@ class LatentFlowConfig(MethodConfig):
             raise MMFPError(f"text_support {self.text_support!r} unknown; choose one of {', '.join(TEXT_SUPPORT_MODES)}")
         if self.support_anchor not in SUPPORT_ANCHORS:
             raise MMFPError(f"support_anchor {self.support_anchor!r} unknown; choose one of {', '.join(SUPPORT_ANCHORS)}")
+        if self.support_target not in SUPPORT_TARGETS:
+            raise MMFPError(f"support_target {self.support_target!r} unknown; choose one of {', '.join(SUPPORT_TARGETS)}")
         if not 0.0 < self.support_quantile <= 1.0:
             raise MMFPError(f"support_quantile must be in (0, 1], got {self.support_quantile}")
         if self.attribute_weight < 0 or self.attribute_margin <= 0:

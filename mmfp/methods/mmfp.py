@@ -108,10 +108,12 @@ class MMFP(MotionMethod):
     def condition(self, tau: torch.Tensor, c: torch.Tensor | None = None) -> torch.Tensor:
         """The flow's condition for raw taus (B, p) of texts with encoder vectors c (B, c_dim): projected into the
         text support under ``text_support: project`` (an outlying tau onto the anchor of the training text whose
-        encoder vector is nearest, under ``support_anchor: text`` and when c is given), else tau itself."""
+        encoder vector is nearest, under ``support_anchor: text`` and when c is given; onto the ball's boundary or
+        the anchor itself, per ``support_target``), else tau itself."""
         if self.config.text_support != "project":
             return tau
-        return self.support.project(tau, c if self.config.support_anchor == "text" else None)
+        return self.support.project(tau, c if self.config.support_anchor == "text" else None,
+                                    target=self.config.support_target)
 
     def text_embedding(self, texts: Sequence[str]) -> torch.Tensor:
         """The flow's condition for each text, (len(texts), p): tau = h(c) (each distinct text encoded once), kept

@@ -4,8 +4,13 @@ After training, :class:`TextSupport` keeps the embeddings tau = h(c) of the trai
 radius r: the ``quantile`` of the distances from each training paraphrase's tau to its own text's anchor. For a new
 tau, ``score(tau) = min_k |tau - anchor_k| / r``: at most 1 when the text lies as close to a training text as that
 text's own paraphrases do, above 1 when it lies where the flow has never been conditioned (out of distribution).
-``project`` moves an out-of-distribution tau onto the ball of radius r around an anchor (in-distribution taus are
-returned unchanged), so the flow is never asked for a condition it was not trained on.
+``project`` moves an out-of-distribution tau onto the ball of radius r around an anchor, or onto the anchor itself
+(in-distribution taus are returned unchanged), so the flow is never asked for a condition it was not trained on.
+
+Where on that ball. r is pooled over every text's paraphrases, so it is wider than the ball of a text whose own
+paraphrases lie close (toy2d's level-1 text: 0.036 against the pooled 0.053, seed 0), and the boundary point lies
+on the side the outlying tau came from, often towards a neighbouring text: a level-1 wording then leans towards one
+passage. ``target="anchor"`` conditions the flow on the training text itself (docs/robustness.md).
 
 Which anchor. By default (``support_anchor: text``) the training text whose *encoder* vector c is nearest (cosine)
 to the sentence's, when the support keeps those vectors (``text_anchors``, (K, c_dim)); else the anchor nearest in
@@ -78,16 +83,19 @@ class TextSupport(nn.Module):
             return (torch.nn.functional.normalize(c.float(), dim=-1) @ self.text_anchors.T).argmax(dim=-1)
         return self.nearest(tau)[1]
 
-    def project(self, tau: torch.Tensor, c: torch.Tensor | None = None) -> torch.Tensor:
-        """taus (B, p) with every out-of-distribution one (score > 1) moved onto the ball of radius r around its
-        anchor (:meth:`anchor_index`; c (B, c_dim): the texts' encoder vectors), along the line between them;
-        in-distribution taus unchanged."""
+    def project(self, tau: torch.Tensor, c: torch.Tensor | None = None, target: str = "boundary") -> torch.Tensor:
+        """taus (B, p) with every out-of-distribution one (score > 1) moved to its anchor (:meth:`anchor_index`;
+        c (B, c_dim): the texts' encoder vectors): onto the ball of radius r around it, along the line between
+        them (``target="boundary"``), or onto the anchor itself (``target="anchor"``); in-distribution taus
+        unchanged."""
         if not self.fitted:
             return tau
         nearest, _ = self.nearest(tau)
         outside = nearest > self.radius
         idx = self.anchor_index(tau, c)
         anchor = self.anchors[idx].to(tau.dtype)
+        if target == "anchor":
+            return torch.where(outside[:, None], anchor, tau)
         dist = torch.linalg.norm(tau.float() - self.anchors[idx], dim=-1)
         shrink = torch.where(outside, self.radius / dist.clamp_min(1e-12), torch.ones_like(dist))
         return torch.where(outside[:, None], anchor + (tau - anchor) * shrink[:, None].to(tau.dtype), tau)

@@ -34,6 +34,16 @@ def test_project_moves_only_outliers_onto_the_ball_of_their_nearest_anchor():
     assert (support.score(out) <= 1.0 + 1e-6).all()
 
 
+def test_project_to_the_anchor_moves_outliers_onto_the_anchor_itself():
+    support = _fitted()
+    tau = torch.tensor([[0.0, 0.5], [10.0, 3.0], [4.0, 3.0]])
+    out = support.project(tau, target="anchor")
+    assert torch.equal(out[0], tau[0])  # inside: unchanged, as under the boundary rule
+    assert torch.equal(out[1], torch.tensor([10.0, 0.0]))
+    assert torch.equal(out[2], torch.tensor([0.0, 0.0]))
+    assert torch.equal(support.score(out[1:]), torch.zeros(2))
+
+
 def test_unfitted_support_scores_zero_and_projects_nothing():
     support = TextSupport(3)
     tau = torch.randn(4, 3)

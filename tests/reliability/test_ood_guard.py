@@ -128,8 +128,13 @@ def test_an_outlying_sentence_is_sent_to_the_training_text_its_encoder_vector_is
         model.config.support_anchor = rule
         cond = model.text_embedding([text])
         assert torch.linalg.norm(cond[0] - support.anchors[k]) <= support.radius * (1 + 1e-4), rule
+        model.config.support_target = "anchor"  # the training text's own condition
+        assert torch.equal(model.text_embedding([text])[0], support.anchors[k]), rule
+        model.config.support_target = "boundary"
     model.config.support_anchor = "text"
-    fast = FastSampler(model, text_dtype="float32", ode_dtype="float32")
-    z_fast = fast.sample([text], 4, torch.Generator().manual_seed(0))
-    z_ref = model.sample([text], 4, torch.Generator().manual_seed(0))
-    assert torch.allclose(z_fast, z_ref, atol=1e-4)
+    for target in ("boundary", "anchor"):  # the fast sampler follows either target
+        model.config.support_target = target
+        fast = FastSampler(model, text_dtype="float32", ode_dtype="float32")
+        z_fast = fast.sample([text], 4, torch.Generator().manual_seed(0))
+        z_ref = model.sample([text], 4, torch.Generator().manual_seed(0))
+        assert torch.allclose(z_fast, z_ref, atol=1e-4), target
