@@ -44,10 +44,30 @@ def bandwidth(demos: torch.Tensor, space: str) -> float:
 
 def mmd2(x: torch.Tensor, y: torch.Tensor, h: float, space: str) -> float:
     """Biased (V-statistic) MMD^2 with kernel exp(-d^2 / h): x (N, T, *Q) samples, y (M, T, *Q) reference."""
-    kxx = torch.exp(-pairwise_distance_sq(x, x, space) / h).mean()
+    return mmd2_estimates(x, y, h, space)[0]
+
+
+def mmd2_estimates(x: torch.Tensor, y: torch.Tensor, h: float, space: str) -> tuple[float, float]:
+    """(biased, sample-unbiased) MMD^2 of samples x (N, T, *Q) against the reference y (M, T, *Q), one kernel pass.
+
+    biased (the protocol's, the paper's): mean k(x, x') over all N^2 pairs, each sample's k(x, x) = 1 included,
+    + mean k(y, y') - 2 mean k(x, y). Its expectation is MMD^2 + (1 - E k(x, x')) / N: with N = 100 samples
+    that 1/N term is as large as the whole number when the reference is a broad set (level 1), and it is smaller
+    for samplers whose samples resemble each other. sample-unbiased: the same with k(x, x') averaged over the
+    N (N - 1) pairs of distinct samples, so that its expectation is exactly MMD^2 between the sampler and the
+    reference demonstrations taken as they are (the reference is fixed, not a sample, so its own pairs stay in):
+    a sampler that draws the reference demonstrations themselves scores 0 on average; single values can be < 0.
+    With one sample there are no distinct pairs, and the sample-unbiased value is NaN."""
+    n = x.shape[0]
+    kxx_matrix = torch.exp(-pairwise_distance_sq(x, x, space) / h)
+    kxx_sum, kxx_trace = kxx_matrix.sum(), kxx_matrix.diagonal().sum()
     kyy = torch.exp(-pairwise_distance_sq(y, y, space) / h).mean()
     kxy = torch.exp(-pairwise_distance_sq(x, y, space) / h).mean()
-    return float(kxx + kyy - 2 * kxy)
+    biased = kxx_sum / (n * n) + kyy - 2 * kxy
+    if n < 2:
+        return float(biased), float("nan")
+    unbiased = (kxx_sum - kxx_trace) / (n * (n - 1)) + kyy - 2 * kxy
+    return float(biased), float(unbiased)
 
 
 def jerk(x: torch.Tensor, space: str) -> float:

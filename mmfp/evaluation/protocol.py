@@ -1,6 +1,6 @@
 """The evaluation protocol: MMD and robust MMD per level, accuracy per attribute, jerk.
 
-For each text: ``n_samples`` samples; biased MMD^2 against the demos annotated with that text, Gaussian
+For each text: ``n_samples`` samples; biased MMD^2 (and, beside it, the sample-unbiased one) against the demos annotated with that text, Gaussian
 kernel exp(-d^2 / h) with h the mean pairwise d^2 among all the task's demos. Levels average over texts;
 robust MMD samples from the held-out paraphrases of each training text instead. Accuracy: the share of
 samples whose attributes are right, decided by the task's scorer (attribute classifiers trained on the
@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from mmfp.core.noise import TextStreams
 from mmfp.errors import MMFPError
-from mmfp.evaluation.metrics import bandwidth, jerk, mmd2
+from mmfp.evaluation.metrics import bandwidth, jerk, mmd2_estimates
 from mmfp.tasks.base import TaskData
 
 
@@ -54,11 +54,17 @@ class EvalResult:
     # share of texts per group ("seen", "robust") whose OOD score exceeds 1, and the median score (methods that
     # measure it: MMFP's text support)
     text_ood: dict[str, float] = field(default_factory=dict)
+    # the same MMDs with the sample-unbiased estimator (mmfp.evaluation.metrics.mmd2_estimates): beside the
+    # protocol's biased numbers, not instead of them; docs/robustness.md, "Level 1 at 100 samples"
+    mmd_unbiased: dict[str, float] = field(default_factory=dict)
+    robust_mmd_unbiased: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return {
             "mmd": self.mmd,
             "robust_mmd": self.robust_mmd,
+            "mmd_unbiased": self.mmd_unbiased,
+            "robust_mmd_unbiased": self.robust_mmd_unbiased,
             "accuracy": self.accuracy,
             "robust_accuracy": self.robust_accuracy,
             "text_ood": self.text_ood,
@@ -197,8 +203,9 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
         scores = score_many(scorer, list(xs), [item.attributes for item in chunk])
         for k, item, x, correct in zip(group, chunk, xs, scores):
             ref = data.trajectories[data.demos_matching(item.attributes)]
+            biased, unbiased = mmd2_estimates(x, ref, h, data.space)
             row = {"text": item.text, "group": item.group, "level": item.level, "attributes": item.attributes,
-                   "mmd": mmd2(x, ref, h, data.space)}
+                   "mmd": biased, "mmd_unbiased": unbiased}
             if ood is not None:
                 row["ood_score"] = float(ood[k])
             for col, v in correct.items():
@@ -213,9 +220,9 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
     extra = task.extra_metrics(data, seen_samples)
     sample_ms = sampling_latency_ms(model, items[0].text, n, base_seed) if items else float("nan")
 
-    def by_level(group: str) -> dict[str, float]:
+    def by_level(group: str, key: str = "mmd") -> dict[str, float]:
         levels = sorted({r["level"] for r in per_text if r["group"] == group})
-        return {f"level {lv}": float(np.mean([r["mmd"] for r in per_text if r["group"] == group and r["level"] == lv]))
+        return {f"level {lv}": float(np.mean([r[key] for r in per_text if r["group"] == group and r["level"] == lv]))
                 for lv in levels}
 
     text_ood = {}
@@ -233,6 +240,8 @@ def evaluate(model, data: TaskData, params: dict[str, Any], texts: Sequence[Eval
     return EvalResult(
         mmd=by_level("seen"),
         robust_mmd=by_level("robust"),
+        mmd_unbiased=by_level("seen", "mmd_unbiased"),
+        robust_mmd_unbiased=by_level("robust", "mmd_unbiased"),
         accuracy=share("seen"),
         robust_accuracy=share("robust"),
         text_ood=text_ood,

@@ -20,11 +20,12 @@ from mmfp.methods.base import MethodConfig
 from mmfp.methods.paths import AffineProbPath, CondOTProbPath
 from mmfp.methods.solvers import SOLVERS, ODESolver
 from mmfp.methods.text_conditioning import TextEmbedding, attribute_contrast, paraphrase_regulariser
+from mmfp.methods.text_support import PROJECTION_TARGETS
 
 
 TEXT_SUPPORT_MODES = ("off", "score", "project")
 SUPPORT_ANCHORS = ("text", "tau")
-SUPPORT_TARGETS = ("boundary", "anchor")
+SUPPORT_TARGETS = PROJECTION_TARGETS
 
 
 @dataclass

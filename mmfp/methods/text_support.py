@@ -9,8 +9,8 @@ text's own paraphrases do, above 1 when it lies where the flow has never been co
 
 Where on that ball. r is pooled over every text's paraphrases, so it is wider than the ball of a text whose own
 paraphrases lie close (toy2d's level-1 text: 0.036 against the pooled 0.053, seed 0), and the boundary point lies
-on the side the outlying tau came from, often towards a neighbouring text: a level-1 wording then leans towards one
-passage. ``target="anchor"`` conditions the flow on the training text itself (docs/robustness.md).
+on the side the outlying tau came from, in a part of the ball where none of that text's own paraphrases conditioned
+the flow. ``target="anchor"`` conditions the flow on the training text itself (docs/robustness.md).
 
 Which anchor. By default (``support_anchor: text``) the training text whose *encoder* vector c is nearest (cosine)
 to the sentence's, when the support keeps those vectors (``text_anchors``, (K, c_dim)); else the anchor nearest in
@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+
+PROJECTION_TARGETS = ("boundary", "anchor")  # where :meth:`TextSupport.project` moves an outlying tau
 
 
 class TextSupport(nn.Module):
@@ -88,6 +90,8 @@ class TextSupport(nn.Module):
         c (B, c_dim): the texts' encoder vectors): onto the ball of radius r around it, along the line between
         them (``target="boundary"``), or onto the anchor itself (``target="anchor"``); in-distribution taus
         unchanged."""
+        if target not in PROJECTION_TARGETS:
+            raise ValueError(f"text support target {target!r} unknown; choose one of {', '.join(PROJECTION_TARGETS)}")
         if not self.fitted:
             return tau
         nearest, _ = self.nearest(tau)

@@ -14,7 +14,8 @@ from mmfp.config import params_hash
 def flat_metrics(blob: dict[str, Any]) -> dict[str, float]:
     """``{"mmd": {"level 1": x}}`` -> ``{"mmd/level_1": x}`` (MLflow metric names)."""
     out = {}
-    for key in ("mmd", "robust_mmd", "accuracy", "robust_accuracy", "classifier_accuracy", "text_ood"):
+    for key in ("mmd", "robust_mmd", "mmd_unbiased", "robust_mmd_unbiased", "accuracy", "robust_accuracy",
+                "classifier_accuracy", "text_ood"):
         for col, v in blob.get(key, {}).items():
             out[f"{key}/{col.replace(' ', '_')}"] = float(v)
     for key in ("jerk", "sample_ms", "ik_feasible", "ik_feasible_demos"):

@@ -35,7 +35,8 @@ import torch
 
 from mmfp.errors import MMFPError
 
-SUMMARY_KEYS = ("mmd", "robust_mmd", "accuracy", "robust_accuracy", "text_ood", "jerk", "sample_ms")
+SUMMARY_KEYS = ("mmd", "robust_mmd", "mmd_unbiased", "robust_mmd_unbiased", "accuracy", "robust_accuracy", "text_ood",
+                "jerk", "sample_ms")
 DEFAULT_CHUNK_SIZE = 4096
 DEFAULT_MEMORY_FRACTION = 0.5
 NOISE_BLOCK = 16  # torch's CPU normal sampler fills blocks of 16 values: chunk boundaries on multiples of it

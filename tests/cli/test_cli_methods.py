@@ -59,6 +59,9 @@ def test_train_sample_evaluate(trained, capsys, tmp_path):
     assert rc == 0, err
     blob = json.loads(res.read_text())
     assert set(blob["mmd"]) == {"level 1", "level 2"} and set(blob["robust_mmd"]) == {"level 1", "level 2"}
+    # the sample-unbiased MMD beside the protocol's: the same levels, below the biased value text by text
+    assert set(blob["mmd_unbiased"]) == set(blob["mmd"]) and set(blob["robust_mmd_unbiased"]) == set(blob["robust_mmd"])
+    assert all(r["mmd_unbiased"] < r["mmd"] for r in blob["per_text"])
     assert set(blob["accuracy"]) == {"path", "passage"}
     assert all(0 <= v <= 1 for v in blob["accuracy"].values())
     assert blob["jerk"] >= 0

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mmfp.core.geometry import so3_exp
-from mmfp.evaluation.metrics import bandwidth, mmd2, pairwise_distance_sq
+from mmfp.evaluation.metrics import bandwidth, mmd2, mmd2_estimates, pairwise_distance_sq
 
 
 def test_identical_sets_give_zero():
@@ -33,6 +33,57 @@ def test_known_shift_of_a_two_point_set():
     kxx = (2 * k(0) + 2 * k(1)) / 4
     kxy = (k(4) + k(9) + k(1) + k(4)) / 4
     assert mmd2(x, y, h, "R1") == pytest.approx(2 * kxx - 2 * kxy)
+
+
+def _brute_force_mmd2(x, y, h, space, unbiased):
+    kern = lambda a, b: math.exp(-float(pairwise_distance_sq(a[None], b[None], space)) / h)  # noqa: E731
+    n, m = x.shape[0], y.shape[0]
+    pairs = [(i, j) for i in range(n) for j in range(n) if not (unbiased and i == j)]
+    kxx = sum(kern(x[i], x[j]) for i, j in pairs) / len(pairs)
+    kyy = sum(kern(y[i], y[j]) for i in range(m) for j in range(m)) / m ** 2
+    kxy = sum(kern(x[i], y[j]) for i in range(n) for j in range(m)) / (n * m)
+    return kxx + kyy - 2 * kxy
+
+
+@pytest.mark.parametrize("space", ["R2", "SE3"])
+def test_both_estimates_match_their_pairwise_sums(space):
+    gen = torch.Generator().manual_seed(3)
+    if space == "R2":
+        x, y = torch.randn(6, 5, 2, generator=gen), torch.randn(4, 5, 2, generator=gen) + 0.3
+    else:
+        def poses(n):
+            out = torch.eye(4, dtype=torch.float64).repeat(n, 5, 1, 1)
+            out[..., :3, :3] = so3_exp(0.3 * torch.randn(n, 5, 3, generator=gen, dtype=torch.float64))
+            out[..., :3, 3] = 0.2 * torch.randn(n, 5, 3, generator=gen, dtype=torch.float64)
+            return out
+        x, y = poses(6), poses(4)
+    biased, unbiased = mmd2_estimates(x, y, 0.7, space)
+    assert biased == pytest.approx(_brute_force_mmd2(x, y, 0.7, space, False), rel=1e-9)
+    assert unbiased == pytest.approx(_brute_force_mmd2(x, y, 0.7, space, True), rel=1e-9)
+    assert mmd2(x, y, 0.7, space) == biased
+    # the biased estimate exceeds the unbiased one by (1 - mean k over distinct pairs) / (N - 1) * (N - 1) / N
+    assert biased > unbiased
+
+
+def test_sample_unbiased_mmd_of_draws_from_the_reference_averages_zero():
+    """Samples drawn from the reference demonstrations themselves: the biased estimate's mean is its 1/N term,
+    the sample-unbiased one's mean is 0 within its standard error."""
+    gen = torch.Generator().manual_seed(0)
+    ref = torch.cat([torch.randn(5, 20, 2, generator=gen) * 0.05 + torch.tensor([dx, 0.0])
+                     for dx in (0.0, 1.0, 2.0, 3.0)])  # four modes of five demos
+    h = bandwidth(ref, "R2")
+    draws = [mmd2_estimates(ref[torch.randint(0, 20, (50,), generator=gen)], ref, h, "R2") for _ in range(300)]
+    biased = torch.tensor([b for b, _ in draws])
+    unbiased = torch.tensor([u for _, u in draws])
+    sem = float(unbiased.std()) / len(draws) ** 0.5
+    assert abs(float(unbiased.mean())) < 3 * sem
+    assert float(biased.mean()) > 10 * sem
+    assert (unbiased < 0).any()  # an unbiased estimate of 0 falls below it about half the time
+
+
+def test_sample_unbiased_mmd_of_one_sample_is_nan():
+    biased, unbiased = mmd2_estimates(torch.zeros(1, 3, 2), torch.zeros(2, 3, 2), 1.0, "R2")
+    assert biased == pytest.approx(0.0) and math.isnan(unbiased)
 
 
 def test_se3_pairwise_and_bandwidth():

@@ -1,5 +1,6 @@
 """The text support: calibration, scores, projection, saving and loading (mmfp/methods/text_support.py)."""
 
+import pytest
 import torch
 
 from mmfp.methods.text_support import TextSupport
@@ -42,6 +43,11 @@ def test_project_to_the_anchor_moves_outliers_onto_the_anchor_itself():
     assert torch.equal(out[1], torch.tensor([10.0, 0.0]))
     assert torch.equal(out[2], torch.tensor([0.0, 0.0]))
     assert torch.equal(support.score(out[1:]), torch.zeros(2))
+
+
+def test_project_refuses_an_unknown_target():
+    with pytest.raises(ValueError, match="target 'centre' unknown; choose one of boundary, anchor"):
+        _fitted().project(torch.zeros(1, 2), target="centre")
 
 
 def test_unfitted_support_scores_zero_and_projects_nothing():
