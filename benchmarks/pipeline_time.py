@@ -179,11 +179,29 @@ def _outputs(entry: dict | None) -> dict[str, str]:
     return {o["path"]: str(o.get("md5")) for o in (entry or {}).get("outs") or []}
 
 
+def _inputs(entry: dict | None) -> dict:
+    """What one ``dvc.lock`` stage entry records of its inputs: everything but its outputs (command, dependency
+    and parameter hashes)."""
+    return {k: v for k, v in (entry or {}).items() if k != "outs"}
+
+
+def _owner(path: str, stages: dict[str, dict]) -> str | None:
+    """The stage whose output ``path`` is (the file itself or a folder above it), by ``dvc.lock``."""
+    for name, entry in stages.items():
+        if any(path == out or path.startswith(out.rstrip("/") + "/") for out in _outputs(entry)):
+            return name
+    return None
+
+
 def reproduction(clone: Path, files: tuple[str, ...] = REPRODUCED_FILES) -> str:
     """A sentence on whether the run reproduced the commit's results: ``files`` (the metrics files, the tables)
     byte-identical to the commit's, and every output hash of every stage in ``dvc.lock`` the same. A stage whose
     recorded input hashes alone differ (e.g. the resolved files of a commit that changed only what they hash) is
-    reproduced and counted apart."""
+    reproduced and counted apart. A stage whose inputs differ from those the committed ``dvc.lock`` records (the
+    commit changed its code or parameters after that lock was written, or an upstream output changed with them) is
+    expected to compute other outputs: those outputs, and the files among ``files`` they own, are listed as
+    recomputed, not as a failure; only a stage with the recorded inputs and other outputs (or a changed file no
+    such stage explains) is not reproduced."""
     proc = subprocess.run(["git", "status", "--porcelain", "--", *files], cwd=clone, capture_output=True, text=True)
     committed = subprocess.run(["git", "show", "HEAD:dvc.lock"], cwd=clone, capture_output=True, text=True)
     lock = clone / "dvc.lock"
@@ -192,8 +210,13 @@ def reproduction(clone: Path, files: tuple[str, ...] = REPRODUCED_FILES) -> str:
     changed = sorted({line[3:].strip() for line in proc.stdout.splitlines() if line.strip()})
     before, after = lock_stages(committed.stdout), lock_stages(lock.read_text())
     names = before.keys() | after.keys()
+    new_inputs = {n for n in names if _inputs(before.get(n)) != _inputs(after.get(n))}
     differ = sorted(n for n in names if _outputs(before.get(n)) != _outputs(after.get(n)))
-    inputs_only = sum(1 for n in names if before.get(n) != after.get(n)) - len(differ)
+    inputs_only = len(new_inputs) - len(set(differ) & new_inputs)
+    recomputed = [n for n in differ if n in new_inputs]
+    unexplained = [n for n in differ if n not in new_inputs]
+    expected_files = [f for f in changed if _owner(f, after) in new_inputs]
+    unexplained_files = [f for f in changed if f not in expected_files]
 
     def shown(items: list[str]) -> str:
         return ", ".join(f"`{c}`" for c in items[:12]) + (f" and {len(items) - 12} more" if len(items) > 12 else "")
@@ -206,12 +229,20 @@ def reproduction(clone: Path, files: tuple[str, ...] = REPRODUCED_FILES) -> str:
             out += (f"; {inputs_only} stage(s) of `dvc.lock` record other input hashes (what they read was resolved "
                     "anew), with the same outputs")
         return out + "."
+    moved = (f"{len(recomputed)} stage(s) read other inputs than the committed `dvc.lock` records (this commit's code "
+             f"or parameters, or an upstream output that changed with them) and computed other outputs: "
+             f"{shown(recomputed)}" + (f"; the {len(expected_files)} file(s) of theirs that differ from the commit's: "
+                                       f"{shown(expected_files)}" if expected_files else ""))
+    if not unexplained and not unexplained_files:
+        kept = len(after) - len(recomputed)
+        return (f"**Reproduced where the inputs are the commit's**: the {kept} other stage(s) of `dvc.lock` left the "
+                f"output hashes the commit records; {moved}.")
     parts = []
-    if changed:
-        parts.append(f"{len(changed)} file(s) differ from the commit's: {shown(changed)}")
-    if differ:
-        parts.append(f"{len(differ)} stage(s) of `dvc.lock` have other output hashes: {shown(differ)}")
-    return "**Not reproduced**: " + "; ".join(parts) + "."
+    if unexplained_files:
+        parts.append(f"{len(unexplained_files)} file(s) differ from the commit's: {shown(unexplained_files)}")
+    if unexplained:
+        parts.append(f"{len(unexplained)} stage(s) of `dvc.lock` have other output hashes: {shown(unexplained)}")
+    return "**Not reproduced**: " + "; ".join(parts) + "." + (f" Expected to differ: {moved}." if recomputed else "")
 
 
 def report(record: dict, total_s: float, install_s: float, command: str, cmdline: str, quick: bool,

@@ -208,6 +208,45 @@ def test_the_reproduction_check_names_the_outputs_that_differ_from_the_commit(tm
     assert out.startswith("**Not reproduced**: 1 file(s)") and "`metrics/a.json`" in out
 
 
+TWO_STAGES = LOCK + """  evaluate:
+    cmd: mmfp evaluate
+    deps:
+    - path: artifacts/models/toy2d/ddpm
+      md5: {out}.dir
+    outs:
+    - path: metrics/a.json
+      md5: {metric}
+"""
+
+
+def test_the_reproduction_check_tells_recomputed_stages_from_unreproduced_ones(tmp_path):
+    """A commit that changed a stage's inputs after its dvc.lock was written: that stage and everything downstream
+    compute other outputs, as intended; a stage whose recorded inputs are the same must give the same outputs."""
+    pt = load_script("pipeline_time")
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "metrics").mkdir()
+    (tmp_path / "dvc.lock").write_text(TWO_STAGES.format(dep="d1", out="o1", metric="m1"))
+    (tmp_path / "metrics" / "a.json").write_text("{}\n")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "run")
+    # the training code changed: a new model, so a new evaluation and metrics file
+    (tmp_path / "dvc.lock").write_text(TWO_STAGES.format(dep="d2", out="o2", metric="m2"))
+    (tmp_path / "metrics" / "a.json").write_text('{"mmd": 1}\n')
+    out = pt.reproduction(tmp_path)
+    assert out.startswith("**Reproduced where the inputs are the commit's**: the 0 other stage(s)")
+    assert "2 stage(s) read other inputs" in out and "`evaluate`, `train`" in out
+    assert "the 1 file(s) of theirs that differ from the commit's: `metrics/a.json`" in out
+    # the same inputs, another model: not reproduced, whatever changed downstream
+    (tmp_path / "dvc.lock").write_text(TWO_STAGES.format(dep="d1", out="o2", metric="m2"))
+    out = pt.reproduction(tmp_path)
+    assert out.startswith("**Not reproduced**: 1 stage(s) of `dvc.lock` have other output hashes: `train`.")
+    assert "Expected to differ: 1 stage(s) read other inputs" in out and "`evaluate`" in out
+
+
 def test_from_scratch_is_refused_with_the_quick_check():
     pt = load_script("pipeline_time")
     with pytest.raises(SystemExit, match="--from-scratch"):
