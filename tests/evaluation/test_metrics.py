@@ -61,8 +61,10 @@ def test_both_estimates_match_their_pairwise_sums(space):
     assert biased == pytest.approx(_brute_force_mmd2(x, y, 0.7, space, False), rel=1e-9)
     assert unbiased == pytest.approx(_brute_force_mmd2(x, y, 0.7, space, True), rel=1e-9)
     assert mmd2(x, y, 0.7, space) == biased
-    # the biased estimate exceeds the unbiased one by (1 - mean k over distinct pairs) / (N - 1) * (N - 1) / N
-    assert biased > unbiased
+    # the biased estimate exceeds the unbiased one by exactly (1 - mean k over the distinct pairs of samples) / N
+    kxx = torch.exp(-pairwise_distance_sq(x, x, space) / 0.7)
+    distinct = (kxx.sum() - kxx.diagonal().sum()) / (6 * 5)
+    assert biased - unbiased == pytest.approx(float(1 - distinct) / 6, rel=1e-9)
 
 
 def test_sample_unbiased_mmd_of_draws_from_the_reference_averages_zero():
