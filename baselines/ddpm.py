@@ -173,18 +173,19 @@ class DDPM(MotionMethod):
         terms = self.terms
         B = c.shape[0]
         x = noise.randn((B, self.coords.dim), generator)
+        # the posterior mean and the noise are applied in place on the step's one new tensor (the same operations in
+        # the same order as posterior_mean, so the same numbers): one (B, D) tensor per step instead of five
         for k in reversed(range(cfg.diffusion_steps)):
             t = torch.full((B,), k, dtype=torch.long)
             out = self.eps_net(x, c, self._time(t))
             x0 = out if cfg.prediction == "x0" else predict_x0(x, t, out, terms["abar"])
             if cfg.clip_x0 > 0:
                 x0 = x0.clamp(-cfg.clip_x0, cfg.clip_x0)
-            mean = posterior_mean(x0, x, t, terms)
+            mean = torch.mul(x0, terms["coef_x0"][k])  # the net's output may be a view: not written to
+            x = mean.add_(x.mul_(terms["coef_xt"][k]))  # coef_x0 x0 + coef_xt x_t; x is this loop's own tensor
             if k > 0:
                 var = terms["posterior_var"][k] if cfg.variance == "posterior" else terms["betas"][k]
-                x = mean + var.sqrt() * noise.randn(x.shape, generator)
-            else:
-                x = mean
+                x.add_(noise.randn(x.shape, generator).mul_(var.sqrt()))
         return x
 
     @torch.no_grad()

@@ -19,6 +19,40 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Mo
     return nn.Sequential(*layers)
 
 
+class _DataConditionLinear(torch.autograd.Function):
+    """``addmm(b, [x, cond], W^T)`` whose backward computes the input gradient only for the parts that need one.
+
+    The first layer of a trajectory-space net reads a data vector x (thousands wide, no gradient: a noisy or
+    interpolated trajectory) beside a condition (a few dozen wide, with a gradient into the text net). Autograd's
+    backward of the concatenated layer computes the input gradient for all of [x, cond] and throws x's part away:
+    a third of that layer's backward arithmetic (4 of a 34 ms waving FM step). The forward is the same product."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, cond: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        inp = torch.cat([x, cond], dim=-1)
+        ctx.save_for_backward(inp, weight)
+        ctx.x_dim = x.shape[-1]
+        return torch.addmm(bias, inp, weight.t())
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        inp, weight = ctx.saved_tensors
+        d = ctx.x_dim
+        need_x, need_cond, need_w, need_b = ctx.needs_input_grad
+        grad_x = grad.mm(weight[:, :d]) if need_x else None
+        grad_cond = grad.mm(weight[:, d:]) if need_cond else None
+        grad_w = grad.t().mm(inp) if need_w else None
+        grad_b = grad.sum(0) if need_b else None
+        return grad_x, grad_cond, grad_w, grad_b
+
+
+def data_condition_linear(layer: nn.Linear, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    """``layer(torch.cat([x, cond], -1))`` for x (B, d) and cond (B, c) (see :class:`_DataConditionLinear`)."""
+    if x.dim() != 2 or cond.dim() != 2 or layer.bias is None:
+        return layer(torch.cat([x, cond], dim=-1))
+    return _DataConditionLinear.apply(x, cond, layer.weight, layer.bias)
+
+
 class TimeConditionedMLP(nn.Module):
     """v(x, cond, s): concatenates x (B, d), a condition (B, c) and s (B, 1) -> (B, d_out).
 
@@ -33,7 +67,11 @@ class TimeConditionedMLP(nn.Module):
     def forward(self, x: torch.Tensor, cond: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         s = s.reshape(-1, 1).expand(x.shape[0], 1)
         ang = s * self.freqs
-        return self.net(torch.cat([x, cond, s, torch.sin(ang), torch.cos(ang)], dim=-1))
+        layers = list(self.net)
+        h = data_condition_linear(layers[0], x, torch.cat([cond, s, torch.sin(ang), torch.cos(ang)], dim=-1))
+        for layer in layers[1:]:
+            h = layer(h)
+        return h
 
 
 class DenselyConditionedMLP(nn.Module):
@@ -57,8 +95,8 @@ class DenselyConditionedMLP(nn.Module):
         s = s.reshape(-1, 1).expand(x.shape[0], 1)
         ang = s * self.freqs
         c = torch.cat([cond, s, torch.sin(ang), torch.cos(ang)], dim=-1)
-        h = x
-        for layer in self.layers:
+        h = self.act(data_condition_linear(self.layers[0], x, c))
+        for layer in self.layers[1:]:
             h = self.act(layer(torch.cat([h, c], dim=-1)))
         return self.out(torch.cat([h, c], dim=-1))
 

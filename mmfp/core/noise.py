@@ -44,7 +44,10 @@ def randn(shape: Sequence[int], generator: Noise = None) -> torch.Tensor:
     if not isinstance(generator, TextStreams):
         return torch.randn(shape, generator=generator)
     generator._check(shape[0])
-    return torch.cat([torch.randn((generator.n, *shape[1:]), generator=g) for g in generator.generators])
+    out = torch.empty(shape)
+    for block, g in zip(out.split(generator.n), generator.generators):  # each text's draws in place: no concatenation
+        block.normal_(generator=g)  # the values torch.randn((n, ...), generator=g) gives
+    return out
 
 
 def multinomial(weights: torch.Tensor, count: int, generator: Noise = None) -> torch.Tensor:

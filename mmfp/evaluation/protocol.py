@@ -1,7 +1,7 @@
 """The evaluation protocol: MMD and robust MMD per level, accuracy per attribute, jerk.
 
-For each text: ``n_samples`` samples; biased MMD^2 (and, beside it, the sample-unbiased one) against the demos annotated with that text, Gaussian
-kernel exp(-d^2 / h) with h the mean pairwise d^2 among all the task's demos. Levels average over texts;
+For each text: ``n_samples`` samples; biased MMD^2 (and, beside it, the sample-unbiased one) against the demos
+annotated with that text, Gaussian kernel exp(-d^2 / h) with h the mean pairwise d^2 among all the task's demos. Levels average over texts;
 robust MMD samples from the held-out paraphrases of each training text instead. Accuracy: the share of
 samples whose attributes are right, decided by the task's scorer (attribute classifiers trained on the
 demonstrations, or geometric checks such as toy2d's path validity); robust accuracy is the same score on the

@@ -50,6 +50,9 @@ class RunContext:
     run_dir: str
     env: dict[str, str]
     forkserver: bool = True  # stage commands fork from a warm process per worker (mmfp/cli/forkserver.py)
+    # {stage: the stages it depends on}: a worker keeps only a stage's upstream entries in its dvc.lock
+    # (:func:`trim_lock`); empty: the worker's lock is left whole
+    graph: dict[str, list[str]] = field(default_factory=dict)
 
 
 @dataclass
@@ -122,12 +125,8 @@ def stages_to_run(graph: dict[str, list[str]], changed: Iterable[str], targets: 
         if unknown:
             raise MMFPError(f"unknown stage {unknown[0]!r}; `dvc stage list` shows the stages")
         keep: set[str] = set()
-        stack = list(targets)
-        while stack:
-            s = stack.pop()
-            if s not in keep:
-                keep.add(s)
-                stack.extend(graph[s])
+        for t in targets:
+            keep |= upstream_closure(graph, t)
         todo &= keep
     order: list[str] = []
     seen: set[str] = set()
@@ -270,6 +269,56 @@ def _last_line(text: str) -> str:
 
 # ---- one stage, on a worker ------------------------------------------------------------------------------------
 
+def upstream_closure(graph: dict[str, list[str]], stage: str) -> set[str]:
+    """``stage`` and every stage it depends on, directly or not."""
+    keep: set[str] = set()
+    stack = [stage]
+    while stack:
+        s = stack.pop()
+        if s not in keep:
+            keep.add(s)
+            stack.extend(graph.get(s, ()))
+    return keep
+
+
+_LOCK_ENTRY = re.compile(r"(?m)^(?=  \S)")  # an entry of ``stages:`` starts on a line indented by two spaces
+
+
+def trim_lock(lock: Path, keep: set[str]) -> bool:
+    """Drop the entries of stages outside ``keep`` from a worker workspace's ``dvc.lock``, as text (the kept
+    entries stay byte for byte); whether it was rewritten.
+
+    Why: a worker's lock file gathers an entry for every stage it ran or restored, and each ``dvc repro`` parses
+    it three times and rewrites it once with ruamel's YAML loaders: with the full pipeline's 143 kB that was about
+    2.5 s of DVC's own time per stage, against 0.3 s for the few entries of one stage's upstream chain. ``dvc repro
+    <stage>`` reads only the entries of that chain (an entry it misses is restored from the run-cache and written
+    again), and the worker's lock file is not kept: the closing ``dvc repro`` writes the workspace's own. A file of
+    another shape is left as it is."""
+    if not lock.is_file():
+        return False
+    text = lock.read_text(encoding="utf-8")
+    head, sep, body = text.partition("\nstages:\n")
+    if not sep:
+        return False
+    kept, dropped = [], 0
+    for entry in _LOCK_ENTRY.split(body):
+        if not entry:
+            continue
+        first = entry.split("\n", 1)[0].strip()
+        if not first.endswith(":"):
+            return False  # not a block mapping of stage names: leave the file to DVC
+        if first[:-1].strip("'\"") in keep:
+            kept.append(entry)
+        else:
+            dropped += 1
+    if not dropped:
+        return False
+    tmp = lock.with_name(lock.name + ".trim")
+    tmp.write_text(head + sep + "".join(kept), encoding="utf-8")
+    tmp.replace(lock)
+    return True
+
+
 def run_stage(stage: str, ctx: RunContext, *upstream: StageRecord) -> StageRecord:
     """``dvc repro <stage>`` in this worker's workspace (its upstream stages are restored from the run-cache).
     Raises when an upstream stage failed or this one fails, so that Dask skips what depends on it."""
@@ -277,6 +326,8 @@ def run_stage(stage: str, ctx: RunContext, *upstream: StageRecord) -> StageRecor
     if failed:
         raise MMFPError(f"{stage}: upstream stage {failed[0]} failed")
     ws = worker_workspace(ctx)
+    if ctx.graph:
+        trim_lock(ws / "dvc.lock", upstream_closure(ctx.graph, stage))
     log = Path(ctx.run_dir) / "logs" / f"{_safe(stage)}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     cpu_log = log.with_suffix(".cpu")
@@ -406,6 +457,7 @@ def repro(root: Path, params: dict[str, Any], jobs: int, scheduler: str | None =
     final: tuple[int, str, str, float] | None = None
     ctx = run_context(root, params)
     ctx.forkserver = forkserver
+    ctx.graph = graph
     Path(ctx.run_dir).mkdir(parents=True, exist_ok=True)
     if order:
         client, cluster = _client(jobs, scheduler)

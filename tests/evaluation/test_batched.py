@@ -119,6 +119,9 @@ def test_text_streams_draw_per_text_blocks():
     x = noise.randn((4, 5), streams)
     torch.testing.assert_close(x[:2], torch.randn((2, 5), generator=torch.Generator().manual_seed(3)), rtol=0, atol=0)
     torch.testing.assert_close(x[2:], torch.randn((2, 5), generator=torch.Generator().manual_seed(4)), rtol=0, atol=0)
+    big = noise.randn((6, 7, 50), noise.TextStreams.seeded([5, 6, 7], 2))  # long blocks: torch's vectorised draw
+    for k, seed in enumerate([5, 6, 7]):
+        assert torch.equal(big[2 * k:2 * k + 2], torch.randn((2, 7, 50), generator=torch.Generator().manual_seed(seed)))
     w = torch.tensor([0.2, 0.3, 0.5], dtype=torch.float64)
     idx = noise.multinomial(w, 4, noise.TextStreams.seeded([3, 4], 2))
     expect = torch.multinomial(w, 2, replacement=True, generator=torch.Generator().manual_seed(4))

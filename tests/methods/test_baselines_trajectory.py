@@ -126,6 +126,45 @@ def test_ddpm_oracle_sampling_returns_the_point_mass():
     assert torch.allclose(out, x[0].expand_as(out), atol=1e-4)
 
 
+def _ddpm_reference_sample(model, c, generator):
+    """DDPM's ancestral sampler written out with posterior_mean and fresh tensors (no in-place updates)."""
+    from mmfp.core import noise
+
+    cfg, terms = model.config, model.terms
+    x = noise.randn((c.shape[0], model.coords.dim), generator)
+    for k in reversed(range(cfg.diffusion_steps)):
+        t = torch.full((c.shape[0],), k, dtype=torch.long)
+        out = model.eps_net(x, c, model._time(t))
+        x0 = out if cfg.prediction == "x0" else predict_x0(x, t, out, terms["abar"])
+        if cfg.clip_x0 > 0:
+            x0 = x0.clamp(-cfg.clip_x0, cfg.clip_x0)
+        mean = posterior_mean(x0, x, t, terms)
+        if k > 0:
+            var = terms["posterior_var"][k] if cfg.variance == "posterior" else terms["betas"][k]
+            x = mean + var.sqrt() * noise.randn(x.shape, generator)
+        else:
+            x = mean
+    return x
+
+
+@pytest.mark.parametrize("prediction,variance,clip", [("x0", "posterior", 1.0), ("eps", "beta", 0.0)])
+def test_ddpm_in_place_sampler_gives_the_reference_samples_bit_for_bit(prediction, variance, clip):
+    """The sampler updates x in place; the numbers are those of the written-out posterior-mean loop, with one
+    seeded stream per text as in the evaluation."""
+    from mmfp.core import noise
+
+    spec = TaskSpec("toy2d", "R2", 6, (2,), 8)
+    torch.manual_seed(0)
+    model = DDPM(DDPMConfig(hidden=(16, 16), text_hidden=(8,), diffusion_steps=12, batch_size=4,
+                            prediction=prediction, variance=variance, clip_x0=clip), spec)
+    model.setup_data({"x": torch.randn(3, 6, 2, generator=torch.Generator().manual_seed(0))})
+    c = torch.randn(2, 8).repeat_interleave(5, dim=0)
+    with torch.no_grad():
+        ref = _ddpm_reference_sample(model, c, noise.TextStreams.seeded([3, 4], 5))
+        got = model.sample_flat(c, noise.TextStreams.seeded([3, 4], 5))
+    assert torch.equal(got, ref)
+
+
 def test_bad_configs_are_named():
     with pytest.raises(MMFPError, match="schedule"):
         DDPMConfig(schedule="quadratic")

@@ -39,6 +39,39 @@ def test_stages_to_run_follow_their_upstream_stages():
         stages_to_run(graph, ["a"], targets=["zz"])
 
 
+def test_upstream_closure_holds_the_stage_and_everything_it_depends_on():
+    graph = {"a": [], "b": ["a"], "c": ["b", "e"], "d": ["a"], "e": []}
+    assert parallel.upstream_closure(graph, "c") == {"a", "b", "c", "e"}
+    assert parallel.upstream_closure(graph, "a") == {"a"}
+
+
+def test_trim_lock_keeps_exactly_the_named_entries_of_a_dvc_written_lock(tmp_path):
+    """The committed dvc.lock (written by DVC): the trimmed file parses to the same entries for the kept stages,
+    byte for byte, and holds no other; a second trim has nothing to drop."""
+    lock = tmp_path / "dvc.lock"
+    shutil.copy(REPO_ROOT / "dvc.lock", lock)
+    full = yaml.safe_load(lock.read_text())
+    graph, _ = parallel.stage_graph(REPO_ROOT)
+    keep = parallel.upstream_closure(graph, "evaluate@toy2d/mmp-1")
+    assert {"data@toy2d", "train@toy2d/mmp-1", "evaluate@toy2d/mmp-1"} <= keep < set(full["stages"])
+    assert parallel.trim_lock(lock, keep)
+    trimmed = yaml.safe_load(lock.read_text())
+    assert trimmed["schema"] == full["schema"]
+    assert trimmed["stages"] == {k: v for k, v in full["stages"].items() if k in keep}
+    assert list(trimmed["stages"]) == [k for k in full["stages"] if k in keep]  # DVC's order kept
+    assert not parallel.trim_lock(lock, keep)
+
+
+@pytest.mark.parametrize("text", ["schema: '2.0'\nstages: {}\n", "not: a lock\n",
+                                  "schema: '2.0'\nstages:\n  - a\n  - b\n"])
+def test_trim_lock_leaves_a_file_of_another_shape_alone(tmp_path, text):
+    lock = tmp_path / "dvc.lock"
+    lock.write_text(text)
+    assert not parallel.trim_lock(lock, {"a"})
+    assert lock.read_text() == text
+    assert not parallel.trim_lock(tmp_path / "missing.lock", {"a"})
+
+
 def test_stage_commands_run_with_the_stage_allocator_settings_not_the_nannys(monkeypatch, tmp_path):
     """Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers, which turns off glibc's adaptive mmap
     threshold (every large tensor a fresh mmap, its pages faulted one by one: 4-5x slower sampling). The stage
