@@ -6,10 +6,15 @@ has ~145 stages. ``mmfp repro`` starts one server per worker (``python -m mmfp.c
 :mod:`mmfp.pipeline.parallel`); it imports all of that once, and every ``mmfp`` command that finds
 ``$MMFP_FORKSERVER`` set sends its request there and the server forks a child that runs it (milliseconds).
 
+The same server runs each stage's ``dvc repro`` (:func:`run_dvc_repro`, used by ``mmfp repro``): DVC and the
+modules its ``repro`` loads are imported here too (about 0.6 s a stage otherwise, before DVC does any work), and
+the stage command that DVC then starts is itself forked from this server.
+
 Protocol (a Unix socket): the client sends its stdin, stdout and stderr file descriptors (SCM_RIGHTS) with one
-length-prefixed JSON message ``{argv, cwd, env}``; the server forks; the child takes over the descriptors, the
-folder and the environment, sends its pid, runs ``mmfp.cli`` on ``argv``, sends its exit status and exits. The
-client passes SIGTERM / SIGINT on to the child. When no server answers, the client runs the command itself.
+length-prefixed JSON message ``{argv, cwd, env, entry}``; the server forks; the child takes over the descriptors,
+the folder and the environment, sends its pid, runs ``entry`` on ``argv`` (``mmfp``: ``mmfp.cli``; ``dvc-repro``:
+:mod:`mmfp.pipeline.dvc_repro`), sends its exit status and exits. The ``mmfp`` client passes SIGTERM / SIGINT on
+to the child. When no server answers, the client runs the command itself.
 
 Fork safety: the server only imports (it runs no tensor operation, so no OpenMP pool exists to be copied, and no
 MLflow store or thread is open); each child sets its thread count and seeds as a fresh process does. Stage
@@ -31,6 +36,15 @@ PRELOAD = ("torch", "lightning.pytorch", "mlflow", "mlflow.store.tracking.sqlalc
            "mmfp.cli", "mmfp.pipeline.runner", "mmfp.pipeline.inference", "mmfp.pipeline.tracking",
            "mmfp.methods.registry", "mmfp.evaluation.protocol", "mmfp.evaluation.classifiers", "mmfp.tasks",
            "mmfp.text.encoder", "mmfp.reporting.tables", "mmfp.cli.figures")
+# what a stage's `dvc repro` imports (DVC's command line imports every command's module; the rest load lazily)
+PRELOAD_DVC = ("dvc.cli", "dvc.cli.parser", "dvc.repo", "dvc.repo.reproduce", "dvc.repo.index", "dvc.repo.graph",
+               "dvc.repo.stage", "dvc.repo.plots", "dvc.repo.metrics", "dvc.repo.params", "dvc.repo.artifacts",
+               "dvc.repo.datasets", "dvc.repo.open_repo", "dvc.repo.trie", "dvc.stage.cache", "dvc.dvcfile",
+               "dvc.cachemgr", "dvc.data_cloud", "dvc.lock", "dvc.rwlock", "dvc.analytics", "dvc.utils.strictyaml",
+               "dvc_data.index", "scmrepo.git", "scmrepo.git.backend.dulwich", "scmrepo.noscm", "dulwich.ignore",
+               "dulwich.worktree", "configobj", "ruamel.yaml", "networkx", "pathspec", "platformdirs", "dvc_render",
+               "sqltrie", "diskcache", "flufl.lock", "zc.lockfile", "mmfp.pipeline.dvc_repro")
+ENTRIES = ("mmfp", "dvc-repro")
 _HEADER = struct.Struct("!I")
 
 
@@ -59,8 +73,10 @@ def _read(conn: socket.socket, n: int) -> bytes | None:
 
 # ---- client ---------------------------------------------------------------------------------------------------
 
-def run_remote(argv: list[str], path: str) -> int | None:
-    """Run ``mmfp argv`` in the server at ``path``; its exit status, or None when no server answers."""
+def _request(path: str, argv: list[str], cwd: str, env: dict[str, str], fds: list[int], entry: str = "mmfp",
+             on_start=None) -> int | None:
+    """Send one request to the server at ``path`` (the child's stdin, stdout and stderr are ``fds``) and wait for
+    its exit status; None when no server answers. ``on_start(pid)`` is called once the child runs."""
     conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
         conn.connect(path)
@@ -68,13 +84,28 @@ def run_remote(argv: list[str], path: str) -> int | None:
         conn.close()
         return None
     with conn:
-        msg = json.dumps({"argv": argv, "cwd": os.getcwd(), "env": dict(os.environ)}).encode()
-        socket.send_fds(conn, [_HEADER.pack(len(msg)) + msg], [0, 1, 2])
+        msg = json.dumps({"argv": argv, "cwd": cwd, "env": env, "entry": entry}).encode()
+        try:
+            socket.send_fds(conn, [_HEADER.pack(len(msg)) + msg], fds)
+        except OSError:
+            return None
         hello = _recv(conn)
         if hello is None:
             return None  # the server went away before forking: run it here
         child = int(hello["pid"])
+        if on_start is not None:
+            on_start(child)
+        done = _recv(conn)
+        if done is None:
+            print(f"mmfp: the forked command (pid {child}) died without an exit status", file=sys.stderr)
+            return 1
+        return int(done["exit"])
 
+
+def run_remote(argv: list[str], path: str) -> int | None:
+    """Run ``mmfp argv`` in the server at ``path``; its exit status, or None when no server answers."""
+
+    def forward_signals(child: int) -> None:
         def forward(signum, frame):
             try:
                 os.kill(child, signum)
@@ -83,11 +114,17 @@ def run_remote(argv: list[str], path: str) -> int | None:
 
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, forward)
-        done = _recv(conn)
-        if done is None:
-            print(f"mmfp: the forked command (pid {child}) died without an exit status", file=sys.stderr)
-            return 1
-        return int(done["exit"])
+
+    return _request(path, argv, os.getcwd(), dict(os.environ), [0, 1, 2], on_start=forward_signals)
+
+
+def run_dvc_repro(path: str, argv: list[str], cwd: str, env: dict[str, str], log_fd: int) -> int | None:
+    """``dvc repro argv`` (:mod:`mmfp.pipeline.dvc_repro`) in a child of the server at ``path``, in folder ``cwd``
+    with environment ``env`` (the stage command it starts finds the server through ``$MMFP_FORKSERVER`` there),
+    stdout and stderr to ``log_fd``; its exit status, or None when no server answers. Callable from any thread
+    (no signal handlers)."""
+    with open(os.devnull, "rb") as devnull:
+        return _request(path, argv, cwd, env, [devnull.fileno(), log_fd, log_fd], entry="dvc-repro")
 
 
 # ---- server ---------------------------------------------------------------------------------------------------
@@ -97,7 +134,7 @@ def preload() -> None:
     import logging
 
     os.environ.setdefault("MPLBACKEND", "Agg")
-    for name in PRELOAD:
+    for name in (*PRELOAD, *PRELOAD_DVC):
         try:
             importlib.import_module(name)
         except Exception:  # noqa: BLE001 - an optional module missing only costs its import in the child
@@ -168,14 +205,21 @@ def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
         os.chdir(req["cwd"])
         os.environ.clear()
         os.environ.update(req["env"])
-        os.environ.pop(ENV, None)
+        entry = req.get("entry", "mmfp")
+        if entry not in ENTRIES:
+            raise ValueError(f"unknown entry {entry!r}")
+        if entry == "mmfp":
+            os.environ.pop(ENV, None)  # a `dvc repro` child keeps it: the stage command it starts forks from here
         for sig in (signal.SIGCHLD, signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, signal.SIG_DFL)
         _terminate_with_parent()
         _send(conn, {"pid": os.getpid()})
-        from mmfp.cli import main
+        if entry == "mmfp":
+            from mmfp.cli import main
+        else:
+            from mmfp.pipeline.dvc_repro import main
 
-        sys.argv = ["mmfp", *req["argv"]]
+        sys.argv = [entry, *req["argv"]]
         try:
             code = int(main(req["argv"]) or 0)
         except SystemExit as exc:

@@ -335,19 +335,34 @@ def run_stage(stage: str, ctx: RunContext, *upstream: StageRecord) -> StageRecor
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.time()
     t0 = time.perf_counter()
+    env = {**_env(ctx), "MMFP_CPU_LOG": str(cpu_log)}
     with open(log, "w") as fh:
-        proc = subprocess.run([*DVC_REPRO, stage], cwd=ws, stdout=fh, stderr=subprocess.STDOUT,
-                              env={**_env(ctx), "MMFP_CPU_LOG": str(cpu_log)})
+        returncode = _dvc_repro(stage, ws, env, fh)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    if cpu_log.is_file():  # commands forked by the fork server: their CPU is not this process's children's
+    if cpu_log.is_file():  # processes forked by the fork server: their CPU is not this process's children's
         cpu += sum(float(x) for x in cpu_log.read_text().split() if x.strip())
     tail = "\n".join(log.read_text(errors="replace").splitlines()[-20:])
-    record = StageRecord(stage, socket.gethostname(), os.getpid(), wall, cpu, proc.returncode, str(log), started, tail)
-    if proc.returncode != 0:
+    record = StageRecord(stage, socket.gethostname(), os.getpid(), wall, cpu, returncode, str(log), started, tail)
+    if returncode != 0:
         raise StageFailed(record)
     return record
+
+
+def _dvc_repro(stage: str, ws: Path, env: dict[str, str], log) -> int:
+    """``dvc repro <stage>`` in workspace ``ws`` with output to the open file ``log``: forked from the worker's warm
+    process when it has one (DVC's imports done once per worker, not once per stage), else a fresh process. Its
+    exit status."""
+    server = env.get(FORKSERVER_ENV)
+    if server:
+        from mmfp.cli.forkserver import run_dvc_repro
+
+        log.flush()
+        code = run_dvc_repro(server, [stage], str(ws), env, log.fileno())
+        if code is not None:
+            return code
+    return subprocess.run([*DVC_REPRO, stage], cwd=ws, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
 
 
 def prepare_worker(ctx: RunContext) -> str:

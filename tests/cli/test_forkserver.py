@@ -58,3 +58,47 @@ def test_forked_command_sees_the_callers_folder_and_environment(server, tmp_path
 def test_without_a_server_the_command_runs_itself(tmp_path):
     r = _run(["task", "list"], str(tmp_path / "missing.sock"))
     assert r.returncode == 0 and "pouring" in r.stdout
+
+
+def _dvc_project(root: Path, cmd: str) -> None:
+    root.mkdir()
+    subprocess.run(["dvc", "init", "--no-scm", "-q"], cwd=root, check=True, capture_output=True)
+    (root / "dvc.yaml").write_text(f"stages:\n  make:\n    cmd: {cmd}\n    outs:\n      - out.txt\n")
+
+
+def test_dvc_repro_forked_from_the_server_equals_a_fresh_one(server, tmp_path):
+    from mmfp.cli.forkserver import run_dvc_repro
+
+    for name, forked in (("fresh", False), ("forked", True)):
+        root = tmp_path / name
+        _dvc_project(root, "echo made > out.txt")
+        env = {k: v for k, v in os.environ.items() if k != FORKSERVER_ENV}
+        log = tmp_path / f"{name}.log"
+        with open(log, "w") as fh:
+            if forked:
+                code = run_dvc_repro(server, ["make"], str(root), {**env, FORKSERVER_ENV: server}, fh.fileno())
+            else:
+                code = subprocess.run([sys.executable, "-m", "mmfp.pipeline.dvc_repro", "make"], cwd=root, env=env,
+                                      stdout=fh, stderr=subprocess.STDOUT).returncode
+        assert code == 0, log.read_text()
+        assert (root / "out.txt").read_text() == "made\n"
+        assert "Running stage 'make'" in log.read_text()
+    assert (tmp_path / "forked" / "dvc.lock").read_text() == (tmp_path / "fresh" / "dvc.lock").read_text()
+
+
+def test_a_failing_stage_under_the_server_fails_with_dvc_s_status(server, tmp_path):
+    from mmfp.cli.forkserver import run_dvc_repro
+
+    _dvc_project(tmp_path / "p", "exit 3")
+    log = tmp_path / "p.log"
+    with open(log, "w") as fh:
+        code = run_dvc_repro(server, ["make"], str(tmp_path / "p"), {**os.environ, FORKSERVER_ENV: server}, fh.fileno())
+    assert code not in (0, None)
+    assert "failed to reproduce 'make'" in log.read_text()
+    assert not (tmp_path / "p" / "dvc.lock").exists()
+
+
+def test_dvc_repro_without_a_server_answers_none(tmp_path):
+    from mmfp.cli.forkserver import run_dvc_repro
+
+    assert run_dvc_repro(str(tmp_path / "missing.sock"), ["make"], str(tmp_path), dict(os.environ), 1) is None
