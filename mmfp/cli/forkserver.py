@@ -6,9 +6,9 @@ has ~145 stages. ``mmfp repro`` starts one server per worker (``python -m mmfp.c
 :mod:`mmfp.pipeline.parallel`); it imports all of that once, and every ``mmfp`` command that finds
 ``$MMFP_FORKSERVER`` set sends its request there and the server forks a child that runs it (milliseconds).
 
-The same server runs each stage's ``dvc repro`` (:func:`run_dvc_repro`, used by ``mmfp repro``): DVC and the
-modules its ``repro`` loads are imported here too (about 0.6 s a stage otherwise, before DVC does any work), and
-the stage command that DVC then starts is itself forked from this server.
+The same server runs each stage's ``dvc repro`` (:func:`mmfp.pipeline.forkclient.run_dvc_repro`, used by
+``mmfp repro``): DVC and the modules its ``repro`` loads are imported here too (about 0.6 s a stage otherwise,
+before DVC does any work), and the stage command that DVC then starts is itself forked from this server.
 
 Protocol (a Unix socket): the client sends its stdin, stdout and stderr file descriptors (SCM_RIGHTS) with one
 length-prefixed JSON message ``{argv, cwd, env, entry}``; the server forks; the child takes over the descriptors,
@@ -27,8 +27,9 @@ import json
 import os
 import signal
 import socket
-import struct
 import sys
+
+from mmfp.pipeline.forkclient import HEADER, request, send_message
 
 ENV = "MMFP_FORKSERVER"
 PRELOAD = ("torch", "lightning.pytorch", "mlflow", "mlflow.store.tracking.sqlalchemy_store",
@@ -45,62 +46,7 @@ PRELOAD_DVC = ("dvc.cli", "dvc.cli.parser", "dvc.repo", "dvc.repo.reproduce", "d
                "dulwich.worktree", "configobj", "ruamel.yaml", "networkx", "pathspec", "platformdirs", "dvc_render",
                "sqltrie", "diskcache", "flufl.lock", "zc.lockfile", "mmfp.pipeline.dvc_repro")
 ENTRIES = ("mmfp", "dvc-repro")
-_HEADER = struct.Struct("!I")
-
-
-def _send(conn: socket.socket, blob: dict) -> None:
-    data = json.dumps(blob).encode()
-    conn.sendall(_HEADER.pack(len(data)) + data)
-
-
-def _recv(conn: socket.socket) -> dict | None:
-    head = _read(conn, _HEADER.size)
-    if head is None:
-        return None
-    body = _read(conn, _HEADER.unpack(head)[0])
-    return None if body is None else json.loads(body)
-
-
-def _read(conn: socket.socket, n: int) -> bytes | None:
-    buf = b""
-    while len(buf) < n:
-        chunk = conn.recv(n - len(buf))
-        if not chunk:
-            return None
-        buf += chunk
-    return buf
-
-
 # ---- client ---------------------------------------------------------------------------------------------------
-
-def _request(path: str, argv: list[str], cwd: str, env: dict[str, str], fds: list[int], entry: str = "mmfp",
-             on_start=None) -> int | None:
-    """Send one request to the server at ``path`` (the child's stdin, stdout and stderr are ``fds``) and wait for
-    its exit status; None when no server answers. ``on_start(pid)`` is called once the child runs."""
-    conn = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    try:
-        conn.connect(path)
-    except OSError:
-        conn.close()
-        return None
-    with conn:
-        msg = json.dumps({"argv": argv, "cwd": cwd, "env": env, "entry": entry}).encode()
-        try:
-            socket.send_fds(conn, [_HEADER.pack(len(msg)) + msg], fds)
-        except OSError:
-            return None
-        hello = _recv(conn)
-        if hello is None:
-            return None  # the server went away before forking: run it here
-        child = int(hello["pid"])
-        if on_start is not None:
-            on_start(child)
-        done = _recv(conn)
-        if done is None:
-            print(f"mmfp: the forked command (pid {child}) died without an exit status", file=sys.stderr)
-            return 1
-        return int(done["exit"])
-
 
 def run_remote(argv: list[str], path: str) -> int | None:
     """Run ``mmfp argv`` in the server at ``path``; its exit status, or None when no server answers."""
@@ -115,16 +61,7 @@ def run_remote(argv: list[str], path: str) -> int | None:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, forward)
 
-    return _request(path, argv, os.getcwd(), dict(os.environ), [0, 1, 2], on_start=forward_signals)
-
-
-def run_dvc_repro(path: str, argv: list[str], cwd: str, env: dict[str, str], log_fd: int) -> int | None:
-    """``dvc repro argv`` (:mod:`mmfp.pipeline.dvc_repro`) in a child of the server at ``path``, in folder ``cwd``
-    with environment ``env`` (the stage command it starts finds the server through ``$MMFP_FORKSERVER`` there),
-    stdout and stderr to ``log_fd``; its exit status, or None when no server answers. Callable from any thread
-    (no signal handlers)."""
-    with open(os.devnull, "rb") as devnull:
-        return _request(path, argv, cwd, env, [devnull.fileno(), log_fd, log_fd], entry="dvc-repro")
+    return request(path, argv, os.getcwd(), dict(os.environ), [0, 1, 2], on_start=forward_signals)
 
 
 # ---- server ---------------------------------------------------------------------------------------------------
@@ -191,8 +128,8 @@ def serve(path: str) -> None:
 def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
     code = 1
     try:
-        size = _HEADER.unpack(data[: _HEADER.size])[0]
-        body = data[_HEADER.size :]
+        size = HEADER.unpack(data[: HEADER.size])[0]
+        body = data[HEADER.size :]
         while len(body) < size:
             more = conn.recv(size - len(body))
             if not more:
@@ -213,7 +150,7 @@ def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
         for sig in (signal.SIGCHLD, signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, signal.SIG_DFL)
         _terminate_with_parent()
-        _send(conn, {"pid": os.getpid()})
+        send_message(conn, {"pid": os.getpid()})
         if entry == "mmfp":
             from mmfp.cli import main
         else:
@@ -235,7 +172,7 @@ def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
             pass
         _log_cpu()
         try:
-            _send(conn, {"exit": code})
+            send_message(conn, {"exit": code})
         except OSError:
             pass
         os._exit(code)

@@ -356,7 +356,7 @@ def _dvc_repro(stage: str, ws: Path, env: dict[str, str], log) -> int:
     exit status."""
     server = env.get(FORKSERVER_ENV)
     if server:
-        from mmfp.cli.forkserver import run_dvc_repro
+        from mmfp.pipeline.forkclient import run_dvc_repro
 
         log.flush()
         code = run_dvc_repro(server, [stage], str(ws), env, log.fileno())

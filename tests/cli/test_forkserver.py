@@ -67,7 +67,7 @@ def _dvc_project(root: Path, cmd: str) -> None:
 
 
 def test_dvc_repro_forked_from_the_server_equals_a_fresh_one(server, tmp_path):
-    from mmfp.cli.forkserver import run_dvc_repro
+    from mmfp.pipeline.forkclient import run_dvc_repro
 
     for name, forked in (("fresh", False), ("forked", True)):
         root = tmp_path / name
@@ -87,7 +87,7 @@ def test_dvc_repro_forked_from_the_server_equals_a_fresh_one(server, tmp_path):
 
 
 def test_a_failing_stage_under_the_server_fails_with_dvc_s_status(server, tmp_path):
-    from mmfp.cli.forkserver import run_dvc_repro
+    from mmfp.pipeline.forkclient import run_dvc_repro
 
     _dvc_project(tmp_path / "p", "exit 3")
     log = tmp_path / "p.log"
@@ -99,6 +99,6 @@ def test_a_failing_stage_under_the_server_fails_with_dvc_s_status(server, tmp_pa
 
 
 def test_dvc_repro_without_a_server_answers_none(tmp_path):
-    from mmfp.cli.forkserver import run_dvc_repro
+    from mmfp.pipeline.forkclient import run_dvc_repro
 
     assert run_dvc_repro(str(tmp_path / "missing.sock"), ["make"], str(tmp_path), dict(os.environ), 1) is None
