@@ -347,6 +347,11 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--seeds and --from-scratch apply to the whole pipeline, not to --quick")
     if args.resume and (args.quick or args.seeds):
         raise SystemExit("--resume continues a kept clone as it was started; give no --quick or --seeds with it")
+    try:  # the report's header (matmul rate, torch version) is measured here, after the run: fail before it
+        import torch  # noqa: F401
+    except ImportError:
+        raise SystemExit("pipeline_time.py: torch is not importable here; run it in the project's virtual "
+                         "environment (. .venv/bin/activate), which also writes the report") from None
     if args.resume:
         return resume(args.resume.resolve(), argv, args.from_scratch)
     command = readme_main_command(REPO / "README.md")

@@ -23,6 +23,7 @@ outputs are the same as from fresh processes (``tests/pipeline/test_parallel.py`
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
@@ -88,7 +89,12 @@ def preload() -> None:
 def serve(path: str) -> None:
     """Import, then accept requests at ``path`` until the parent process goes away."""
     parent = os.getppid()
+    gc.disable()  # no collection while importing: it leaves holes in pages that the children share
     preload()
+    # the imported objects (about 770,000) move to a generation no collection visits: a child's full collection
+    # otherwise walked them all (0.4-0.5 s, once or more a stage) and wrote to each one's header, copying the
+    # pages it shares with this process (Python's gc docs: gc.freeze before fork for pre-fork servers)
+    gc.freeze()
     sys.stdout.flush()
     sys.stderr.flush()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # children are reaped by the kernel
@@ -126,6 +132,7 @@ def serve(path: str) -> None:
 
 
 def _child(conn: socket.socket, data: bytes, fds: list[int]) -> None:
+    gc.enable()
     code = 1
     try:
         size = HEADER.unpack(data[: HEADER.size])[0]
