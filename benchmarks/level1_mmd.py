@@ -31,7 +31,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from _common import REPORTS, command_line, header  # noqa: E402
 from mmfp.config.compose import load_params  # noqa: E402
 from mmfp.core.noise import TextStreams  # noqa: E402
-from mmfp.evaluation.metrics import bandwidth, mmd2_estimates, pairwise_distance_sq  # noqa: E402
+from mmd_estimators import floors  # noqa: E402
+from mmfp.evaluation.metrics import bandwidth, mmd2_estimates  # noqa: E402
 from mmfp.evaluation.protocol import protocol_texts  # noqa: E402
 from mmfp.tasks.registry import load  # noqa: E402
 
@@ -67,10 +68,10 @@ def score(model, data, items, n: int, base_seed: int) -> dict[str, tuple[float, 
     return {g: (float(np.mean([b for b, _ in v])), float(np.mean([u for _, u in v]))) for g, v in out.items()}
 
 
-def floor(data, n: int) -> float:
-    h = bandwidth(data.trajectories, data.space)
-    kyy = float(torch.exp(-pairwise_distance_sq(data.trajectories, data.trajectories, data.space) / h).mean())
-    return (1.0 - kyy) / n
+def floor(task: str, params, n: int) -> float:
+    """The biased MMD^2 expected for n draws of the demonstrations themselves against all of them (every level-1
+    text's reference): ``mmd_estimators.floors`` at level 1."""
+    return floors(task, params, n)["seen"]["level 1"]
 
 
 def fmt(values: list[float]) -> str:
@@ -135,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                     rows.setdefault(method, {}).setdefault(g, []).append(v)
                 scores = ", ".join(f"{g} {b:.5f} / {u:.5f}" for g, (b, u) in got.items())
                 print(f"{task}/{method} seed {seed}: {scores} ({time.perf_counter() - t0:.0f} s)", flush=True)
-        sections += task_section(task, rows, args.n, floor(data, args.n), n_texts, args.seeds)
+        sections += task_section(task, rows, args.n, floor(task, params, args.n), n_texts, args.seeds)
     text = "\n".join([header("Level-1 MMD with many samples per text", command_line("level1_mmd.py", argv)),
                       __doc__.split("\n\n", 2)[2].strip(), "", *sections])
     if args.out == "-":

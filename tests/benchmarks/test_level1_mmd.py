@@ -55,7 +55,7 @@ def test_draws_of_the_demonstrations_score_the_floor_and_zero(level1, toy2d):
     biased = torch.tensor([v[0] for got in scores for v in got.values()])
     unbiased = torch.tensor([v[1] for got in scores for v in got.values()])
     assert set(scores[0]) == {"seen", "robust"}
-    floor = level1.floor(toy2d, n)
+    floor = level1.floor("toy2d", load_params(REPO_ROOT / "params.yaml"), n)
     se = float(biased.std()) / len(biased) ** 0.5
     assert abs(float(biased.mean()) - floor) < 4 * se and se < 0.25 * floor
     assert abs(float(unbiased.mean())) < 4 * float(unbiased.std()) / len(unbiased) ** 0.5
