@@ -226,8 +226,10 @@ methods:
       weight_decay: 0.0
     # more steps where the latent targets are more scattered (docs/tuning.md); tuned: configs/tuned/mmfp-*.yaml
     toy2d: {steps: 12000}                 # the mmfp-toy2d study's best is not applied (docs/tuning.md)
-    pouring: {ode_steps: 5}               # 5 midpoint steps: as good as 10 on pouring, 4.7 ms less per 100 samples
-    waving: {steps: 24000, ode_steps: 5}
+    # pouring and waving keep the default 10 ODE steps: 5 left more samples between the demonstrations' modes (3 seeds,
+    # benchmarks/sample_spread.py, levels 1/2/3 astray: waving 11.3/6.3/2.1 -> 7.3/3.5/1.4 %, pouring 7.0/2.7/0.23 ->
+    # 4.3/1.5/0.17 %; pouring MMD L3 6.0e-5 -> 3.9e-5) for 3-7 ms more per 100 samples (docs/tuning.md)
+    waving: {steps: 24000}
   # --- trajectory-space baselines (ddpm, fm, rfm) ---
   ddpm:   # baselines/ddpm.py: DDPM in flat normalised trajectory coordinates (SE(3): local exp coords)
     default:
