@@ -183,3 +183,49 @@ def fresh_model(params: dict[str, Any], task: str, method: str, data, encoder):
     if hasattr(model, "fit_prior"):  # MMP: its GMM prior is fitted on the demos' codes after training
         model.fit_prior(data.trajectories)
     return model.attach_text_encoder(encoder)
+
+
+# --- benchmarks that score the models a `dvc repro` left in a workspace (level1_mmd, sample_spread) ---
+
+def workspace_arguments(ap, seeds: Sequence[int], n: int, out: Path) -> None:
+    """The shared options: --workspace, --task, --method, --seeds, -n (samples per text), --out (or - to print)."""
+    ap.add_argument("--workspace", type=Path, default=REPO, help="a workspace whose dvc repro left the models")
+    ap.add_argument("--task", action="append", help="default: every pipeline task")
+    ap.add_argument("--method", action="append", help="default: every pipeline method of the task")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(seeds))
+    ap.add_argument("-n", type=int, default=n, help="samples per text")
+    ap.add_argument("--out", default=str(out), help="markdown report, or - to print it")
+
+
+def pipeline_methods(params: Any, task: str) -> list[str]:
+    """The methods the pipeline trains on ``task`` (``pipeline.models`` and ``pipeline.latent_models``), in order."""
+    pipe = params["pipeline"]
+    return [m.split("/", 1)[1] for m in [*pipe["models"], *pipe["latent_models"]] if m.split("/", 1)[0] == task]
+
+
+def workspace_models(workspace: Path, params: Any, task: str, data: Any, methods: Sequence[str] | None,
+                     seeds: Sequence[int]):
+    """Yield (method, seed, model) for each ``artifacts/models/<task>/<method>/seed<S>.pt`` of ``workspace``
+    (default methods: :func:`pipeline_methods`), loaded like ``mmfp evaluate`` does; a missing one is reported
+    on stderr and skipped."""
+    import sys
+
+    from mmfp.pipeline.runner import load_model
+
+    for method in methods or pipeline_methods(params, task):
+        for seed in seeds:
+            ckpt = workspace / "artifacts" / "models" / task / method / f"seed{seed}.pt"
+            if not ckpt.is_file():
+                print(f"{task}/{method} seed {seed}: no model at {ckpt.name}, skipped", file=sys.stderr)
+                continue
+            model, _ = load_model(params, task, method, None, ckpt, data=data)
+            yield method, seed, model
+
+
+def write_or_print(text: str, out: str) -> None:
+    """Print the report (``out`` is ``-``) or write it to ``out``."""
+    if out == "-":
+        print(text)
+    else:
+        Path(out).write_text(text)
+        print(f"wrote {out}")

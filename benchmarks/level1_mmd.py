@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _common import REPORTS, command_line, header  # noqa: E402
+from _common import REPORTS, command_line, header, workspace_arguments  # noqa: E402
+from _common import workspace_models, write_or_print  # noqa: E402
 from mmfp.config.compose import load_params  # noqa: E402
 from mmfp.core.noise import TextStreams  # noqa: E402
 from mmd_estimators import floors  # noqa: E402
@@ -38,11 +39,6 @@ from mmfp.tasks.registry import load  # noqa: E402
 
 SEED_OFFSET = 100_000  # streams apart from the protocol's (seed + k)
 GROUPS = (("robust", "held-out paraphrase"), ("seen", "training text"))
-
-
-def pipeline_methods(params, task: str) -> list[str]:
-    pipe = params["pipeline"]
-    return [m.split("/", 1)[1] for m in [*pipe["models"], *pipe["latent_models"]] if m.split("/", 1)[0] == task]
 
 
 def sample_text(model, text: str, n: int, seed: int) -> torch.Tensor:
@@ -104,15 +100,8 @@ def task_section(task: str, rows: dict[str, dict[str, list[tuple[float, float]]]
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workspace", type=Path, default=ROOT, help="a workspace whose dvc repro left the models")
-    ap.add_argument("--task", action="append", help="default: every pipeline task")
-    ap.add_argument("--method", action="append", help="default: every pipeline method of the task")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("-n", type=int, default=1000, help="samples per text")
-    ap.add_argument("--out", default=str(REPORTS / "level1_mmd.md"), help="markdown report, or - to print it")
+    workspace_arguments(ap, seeds=(0, 1, 2), n=1000, out=REPORTS / "level1_mmd.md")
     args = ap.parse_args(argv)
-
-    from mmfp.pipeline.runner import load_model
 
     torch.set_num_threads(1)
     params = load_params(args.workspace / "params.yaml")
@@ -123,27 +112,17 @@ def main(argv: list[str] | None = None) -> int:
         items = [it for it in protocol_texts(data) if it.level == 1]
         n_texts = {g: sum(it.group == g for it in items) for g, _ in GROUPS if any(it.group == g for it in items)}
         rows: dict[str, dict[str, list[tuple[float, float]]]] = {}
-        for method in args.method or pipeline_methods(params, task):
-            for seed in args.seeds:
-                ckpt = args.workspace / "artifacts" / "models" / task / method / f"seed{seed}.pt"
-                if not ckpt.is_file():
-                    print(f"{task}/{method} seed {seed}: no model at {ckpt.name}, skipped", file=sys.stderr)
-                    continue
-                t0 = time.perf_counter()
-                model, _ = load_model(params, task, method, None, ckpt, data=data)
-                got = score(model, data, items, args.n, base_seed)
-                for g, v in got.items():
-                    rows.setdefault(method, {}).setdefault(g, []).append(v)
-                scores = ", ".join(f"{g} {b:.5f} / {u:.5f}" for g, (b, u) in got.items())
-                print(f"{task}/{method} seed {seed}: {scores} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        for method, seed, model in workspace_models(args.workspace, params, task, data, args.method, args.seeds):
+            t0 = time.perf_counter()
+            got = score(model, data, items, args.n, base_seed)
+            for g, v in got.items():
+                rows.setdefault(method, {}).setdefault(g, []).append(v)
+            scores = ", ".join(f"{g} {b:.5f} / {u:.5f}" for g, (b, u) in got.items())
+            print(f"{task}/{method} seed {seed}: {scores} ({time.perf_counter() - t0:.0f} s)", flush=True)
         sections += task_section(task, rows, args.n, floor(task, params, args.n), n_texts, args.seeds)
     text = "\n".join([header("Level-1 MMD with many samples per text", command_line("level1_mmd.py", argv)),
                       __doc__.split("\n\n", 2)[2].strip(), "", *sections])
-    if args.out == "-":
-        print(text)
-    else:
-        Path(args.out).write_text(text)
-        print(f"wrote {args.out}")
+    write_or_print(text, args.out)
     return 0
 
 

@@ -1,6 +1,6 @@
 """How far do samples stray from the demonstrations they should reproduce? Distance to the nearest matching one.
 
-    python benchmarks/sample_spread.py --workspace WS            # every pipeline task -> reports/benchmarks/sample_spread.md
+    python benchmarks/sample_spread.py --workspace WS     # every pipeline task -> reports/benchmarks/sample_spread.md
     python benchmarks/sample_spread.py --workspace WS --task pouring --method mmfp --seeds 0 1 2 --out -
 
 MMD and accuracy average over a text's samples, so a few samples between the demonstrations' modes (a blend of two
@@ -28,8 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _common import REPORTS, command_line, header  # noqa: E402
-from level1_mmd import SEED_OFFSET, pipeline_methods, sample_text  # noqa: E402
+from _common import REPORTS, command_line, header, workspace_arguments  # noqa: E402
+from _common import workspace_models, write_or_print  # noqa: E402
+from level1_mmd import SEED_OFFSET, sample_text  # noqa: E402
 from mmfp.config.compose import load_params  # noqa: E402
 from mmfp.core.geometry import trajectory_distance_sq  # noqa: E402
 from mmfp.evaluation.protocol import protocol_texts  # noqa: E402
@@ -92,15 +93,8 @@ def task_section(task: str, rows: dict[str, list[dict[int, tuple[float, float, f
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--workspace", type=Path, default=ROOT, help="a workspace whose dvc repro left the models")
-    ap.add_argument("--task", action="append", help="default: every pipeline task")
-    ap.add_argument("--method", action="append", help="default: every pipeline method of the task")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
-    ap.add_argument("-n", type=int, default=100, help="samples per text")
-    ap.add_argument("--out", default=str(REPORTS / "sample_spread.md"), help="markdown report, or - to print it")
+    workspace_arguments(ap, seeds=(0,), n=100, out=REPORTS / "sample_spread.md")
     args = ap.parse_args(argv)
-
-    from mmfp.pipeline.runner import load_model
 
     torch.set_num_threads(1)
     params = load_params(args.workspace / "params.yaml")
@@ -112,26 +106,16 @@ def main(argv: list[str] | None = None) -> int:
         counts = {lv: sum(it.level == lv for it in items) for lv in sorted({it.level for it in items})}
         unit = gap(data)
         rows: dict[str, list[dict[int, tuple[float, float, float]]]] = {}
-        for method in args.method or pipeline_methods(params, task):
-            for seed in args.seeds:
-                ckpt = args.workspace / "artifacts" / "models" / task / method / f"seed{seed}.pt"
-                if not ckpt.is_file():
-                    print(f"{task}/{method} seed {seed}: no model at {ckpt.name}, skipped", file=sys.stderr)
-                    continue
-                t0 = time.perf_counter()
-                model, _ = load_model(params, task, method, None, ckpt, data=data)
-                got = {lv: summarise(d) for lv, d in spread(model, data, items, args.n, base_seed, unit).items()}
-                rows.setdefault(method, []).append(got)
-                shown = ", ".join(f"L{lv} p95 {v[1]:.3f} astray {100 * v[2]:.1f} %" for lv, v in got.items())
-                print(f"{task}/{method} seed {seed}: {shown} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        for method, seed, model in workspace_models(args.workspace, params, task, data, args.method, args.seeds):
+            t0 = time.perf_counter()
+            got = {lv: summarise(d) for lv, d in spread(model, data, items, args.n, base_seed, unit).items()}
+            rows.setdefault(method, []).append(got)
+            shown = ", ".join(f"L{lv} p95 {v[1]:.3f} astray {100 * v[2]:.1f} %" for lv, v in got.items())
+            print(f"{task}/{method} seed {seed}: {shown} ({time.perf_counter() - t0:.0f} s)", flush=True)
         sections += task_section(task, rows, unit, args.n, counts, args.seeds)
     text = "\n".join([header("Samples astray from the demonstrations", command_line("sample_spread.py", argv)),
                       __doc__.split("\n\n", 2)[2].strip(), "", *sections])
-    if args.out == "-":
-        print(text)
-    else:
-        Path(args.out).write_text(text)
-        print(f"wrote {args.out}")
+    write_or_print(text, args.out)
     return 0
 
 
