@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _common import REPORTS, command_line, header, workspace_arguments  # noqa: E402
+from _common import REPORTS, command_line, header, pipeline_methods, workspace_arguments  # noqa: E402
 from _common import workspace_models, write_or_print  # noqa: E402
 from mmfp.config.compose import load_params  # noqa: E402
 from mmfp.core.noise import TextStreams  # noqa: E402
@@ -84,8 +84,8 @@ def task_section(task: str, rows: dict[str, dict[str, list[tuple[float, float]]]
     cols = [(g, i) for g, _ in GROUPS if g in n_texts for i in (0, 1)]
     names = {("robust", 0): "held-out biased", ("robust", 1): "held-out unbiased", ("seen", 0): "training biased",
              ("seen", 1): "training unbiased"}
-    best = {c: min((float(np.mean([v[c[1]] for v in r[c[0]]])), m) for m, r in rows.items() if r.get(c[0]))[1]
-            for c in cols}
+    best = {c: min(((float(np.mean([v[c[1]] for v in r[c[0]]])), m) for m, r in rows.items() if r.get(c[0])),
+                   default=(0.0, None))[1] for c in cols}
     lines.append("| method | " + " | ".join(names[c] for c in cols) + " |")
     lines.append("|---|" + "---|" * len(cols))
     for method, r in rows.items():
@@ -98,27 +98,54 @@ def task_section(task: str, rows: dict[str, dict[str, list[tuple[float, float]]]
     return lines
 
 
+def level1_items(data):
+    """The protocol's level-1 texts of a task: its training texts and their held-out paraphrases."""
+    return [it for it in protocol_texts(data) if it.level == 1]
+
+
+def score_unit(workspace: Path, task: str, method: str, seed: int, n: int, base_seed: int):
+    """(task, method, seed, {group: (biased, unbiased)}) for one model of the workspace (None: no such model)."""
+    torch.set_num_threads(1)
+    params = load_params(workspace / "params.yaml")
+    data = load(task, params)
+    for _, _, model in workspace_models(workspace, params, task, data, [method], [seed]):
+        t0 = time.perf_counter()
+        got = score(model, data, level1_items(data), n, base_seed)
+        scores = ", ".join(f"{g} {b:.5f} / {u:.5f}" for g, (b, u) in got.items())
+        print(f"{task}/{method} seed {seed}: {scores} ({time.perf_counter() - t0:.0f} s)", flush=True)
+        return task, method, seed, got
+    return task, method, seed, None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     workspace_arguments(ap, seeds=(0, 1, 2), n=1000, out=REPORTS / "level1_mmd.md")
+    ap.add_argument("--jobs", type=int, default=1, help="models scored at once, one process and thread each")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(1)
     params = load_params(args.workspace / "params.yaml")
     base_seed = int(params.get("evaluation", {}).get("seed", 12345))
+    tasks = args.task or list(params["pipeline"]["tasks"])
+    units = [(args.workspace, task, method, seed, args.n, base_seed)
+             for task in tasks for method in args.method or pipeline_methods(params, task) for seed in args.seeds]
+    if args.jobs > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(args.jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+            results = list(pool.map(score_unit, *zip(*units)))
+    else:
+        results = [score_unit(*u) for u in units]
     sections = []
-    for task in args.task or list(params["pipeline"]["tasks"]):
+    for task in tasks:
         data = load(task, params)
-        items = [it for it in protocol_texts(data) if it.level == 1]
+        items = level1_items(data)
         n_texts = {g: sum(it.group == g for it in items) for g, _ in GROUPS if any(it.group == g for it in items)}
         rows: dict[str, dict[str, list[tuple[float, float]]]] = {}
-        for method, seed, model in workspace_models(args.workspace, params, task, data, args.method, args.seeds):
-            t0 = time.perf_counter()
-            got = score(model, data, items, args.n, base_seed)
-            for g, v in got.items():
+        for t, method, _, got in results:
+            for g, v in (got or {}).items() if t == task else ():
                 rows.setdefault(method, {}).setdefault(g, []).append(v)
-            scores = ", ".join(f"{g} {b:.5f} / {u:.5f}" for g, (b, u) in got.items())
-            print(f"{task}/{method} seed {seed}: {scores} ({time.perf_counter() - t0:.0f} s)", flush=True)
         sections += task_section(task, rows, args.n, floor(task, params, args.n), n_texts, args.seeds)
     text = "\n".join([header("Level-1 MMD with many samples per text", command_line("level1_mmd.py", argv)),
                       __doc__.split("\n\n", 2)[2].strip(), "", *sections])

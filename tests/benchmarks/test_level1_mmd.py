@@ -70,3 +70,19 @@ def test_table_bolds_the_lowest_mean_of_each_column(level1):
     assert ("| mmfp | **0.00200 ± 0.00000** | 0.00200 ± 0.00000 | **0.00100 ± 0.00000** | **0.00000 ± 0.00000** |"
             in lines)
     assert any("4 held-out paraphrases, 1 training text" in line for line in lines)
+
+
+def test_a_workspace_without_models_gives_empty_rows_with_one_or_two_jobs(level1, tmp_path, capsys):
+    import shutil
+
+    shutil.copy(REPO_ROOT / "params.yaml", tmp_path / "params.yaml")
+    shutil.copytree(REPO_ROOT / "configs", tmp_path / "configs")
+    reports = []
+    for jobs in (1, 2):
+        out = tmp_path / f"report{jobs}.md"
+        assert level1.main(["--workspace", str(tmp_path), "--task", "toy2d", "--method", "mmfp", "--seeds", "0", "1",
+                            "-n", "10", "--jobs", str(jobs), "--out", str(out)]) == 0
+        reports.append(out.read_text().split("\n## toy2d", 1)[1])
+        if jobs == 1:  # (the workers of --jobs 2 write to the process's own stderr, which capsys does not see)
+            assert "toy2d/mmfp seed 1: no model at seed1.pt, skipped" in capsys.readouterr().err
+    assert reports[0] == reports[1] and "| mmfp |" not in reports[0] and "| method |" in reports[0]
