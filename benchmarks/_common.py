@@ -222,6 +222,14 @@ def workspace_models(workspace: Path, params: Any, task: str, data: Any, methods
             yield method, seed, model
 
 
+def workspace_report(title: str, script: str, argv: Sequence[str] | None, doc: str, sections: Sequence[str],
+                     out: str) -> None:
+    """Header, the script docstring's third paragraph on (what the report measures), the sections; written to
+    ``out`` or printed (``-``)."""
+    write_or_print("\n".join([header(title, command_line(script, argv)), doc.split("\n\n", 2)[2].strip(), "",
+                              *sections]), out)
+
+
 def write_or_print(text: str, out: str) -> None:
     """Print the report (``out`` is ``-``) or write it to ``out``."""
     if out == "-":

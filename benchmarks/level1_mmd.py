@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _common import REPORTS, command_line, header, pipeline_methods, workspace_arguments  # noqa: E402
-from _common import workspace_models, write_or_print  # noqa: E402
+from _common import REPORTS, pipeline_methods, workspace_arguments  # noqa: E402
+from _common import workspace_models, workspace_report  # noqa: E402
 from mmfp.config.compose import load_params  # noqa: E402
 from mmfp.core.noise import TextStreams  # noqa: E402
 from mmd_estimators import floors  # noqa: E402
@@ -147,9 +147,7 @@ def main(argv: list[str] | None = None) -> int:
             for g, v in (got or {}).items() if t == task else ():
                 rows.setdefault(method, {}).setdefault(g, []).append(v)
         sections += task_section(task, rows, args.n, floor(task, params, args.n), n_texts, args.seeds)
-    text = "\n".join([header("Level-1 MMD with many samples per text", command_line("level1_mmd.py", argv)),
-                      __doc__.split("\n\n", 2)[2].strip(), "", *sections])
-    write_or_print(text, args.out)
+    workspace_report("Level-1 MMD with many samples per text", "level1_mmd.py", argv, __doc__, sections, args.out)
     return 0
 
 

@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from _common import REPORTS, command_line, header, workspace_arguments  # noqa: E402
-from _common import workspace_models, write_or_print  # noqa: E402
+from _common import REPORTS, workspace_arguments  # noqa: E402
+from _common import workspace_models, workspace_report  # noqa: E402
 from level1_mmd import SEED_OFFSET, sample_text  # noqa: E402
 from mmfp.config.compose import load_params  # noqa: E402
 from mmfp.core.geometry import trajectory_distance_sq  # noqa: E402
@@ -113,9 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             shown = ", ".join(f"L{lv} p95 {v[1]:.3f} astray {100 * v[2]:.1f} %" for lv, v in got.items())
             print(f"{task}/{method} seed {seed}: {shown} ({time.perf_counter() - t0:.0f} s)", flush=True)
         sections += task_section(task, rows, unit, args.n, counts, args.seeds)
-    text = "\n".join([header("Samples astray from the demonstrations", command_line("sample_spread.py", argv)),
-                      __doc__.split("\n\n", 2)[2].strip(), "", *sections])
-    write_or_print(text, args.out)
+    workspace_report("Samples astray from the demonstrations", "sample_spread.py", argv, __doc__, sections, args.out)
     return 0
 
 
