@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -78,7 +79,9 @@ def cmd_embed(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps({"task": data.name, "model": enc.model_name, "dim": int(vecs.shape[1]),
-                               "n_texts": len(texts), "norm_mean": round(float(vecs.norm(dim=1).mean()), 6)},
+                               "n_texts": len(texts), "norm_mean": round(float(vecs.norm(dim=1).mean()), 6),
+                               # the vectors themselves: a stage downstream reruns when any of them changes
+                               "vectors_sha256": hashlib.sha256(vecs.numpy().tobytes()).hexdigest()},
                               indent=1))  # deterministic: a DVC dependency of every training stage
     tmp.replace(out)
     print(f"{len(texts)} texts of {data.name} embedded ({enc.n_model_calls} new) -> {out}")

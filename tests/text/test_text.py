@@ -93,3 +93,23 @@ def test_width_is_read_from_the_folder_without_loading_the_weights(tmp_path):
     both = {"pooling_mode_mean_tokens": True, "pooling_mode_max_tokens": True}  # concatenated: 2 x 768
     assert folder_embedding_dim(folder(["Transformer", "Pooling"], both)) is None
     assert folder_embedding_dim(str(tmp_path / "missing")) is None
+
+
+def test_a_vector_does_not_depend_on_the_texts_encoded_with_it(tmp_path):
+    """Padded batches change a text's vector at float rounding; the encoder's vectors are each text's own."""
+    texts = ["Wave.", "Pour me some water from the left.", "Pour it gently, please, from the right side of the table.",
+             "Go through the upper gap.", "Please pour me some wine.", "Wave to the very right with a big motion.",
+             "Pour water.", "Take the lower passage, then the goal."] * 3
+    texts = [f"{t} ({k})" for k, t in enumerate(texts)]  # 24 distinct texts of several token counts
+    together = TextEncoder(cache_dir=None, batch_size=5).encode(texts)
+    alone = torch.cat([TextEncoder(cache_dir=None).encode([t]) for t in texts])
+    shuffled_order = list(reversed(texts))
+    other = TextEncoder(cache_dir=None, batch_size=64).encode(shuffled_order).flip(0)
+    assert torch.equal(together, alone)
+    assert torch.equal(together, other)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)  # the encoder computes on one thread whatever the caller's setting
+    try:
+        assert torch.equal(TextEncoder(cache_dir=None).encode(texts), alone)
+    finally:
+        torch.set_num_threads(threads)
