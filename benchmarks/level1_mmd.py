@@ -144,7 +144,9 @@ def main(argv: list[str] | None = None) -> int:
         n_texts = {g: sum(it.group == g for it in items) for g, _ in GROUPS if any(it.group == g for it in items)}
         rows: dict[str, dict[str, list[tuple[float, float]]]] = {}
         for t, method, _, got in results:
-            for g, v in (got or {}).items() if t == task else ():
+            if t != task or got is None:  # another task's model, or no such model in the workspace
+                continue
+            for g, v in got.items():
                 rows.setdefault(method, {}).setdefault(g, []).append(v)
         sections += task_section(task, rows, args.n, floor(task, params, args.n), n_texts, args.seeds)
     workspace_report("Level-1 MMD with many samples per text", "level1_mmd.py", argv, __doc__, sections, args.out)

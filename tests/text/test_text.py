@@ -95,7 +95,7 @@ def test_width_is_read_from_the_folder_without_loading_the_weights(tmp_path):
     assert folder_embedding_dim(str(tmp_path / "missing")) is None
 
 
-def test_a_vector_does_not_depend_on_the_texts_encoded_with_it(tmp_path):
+def test_a_vector_does_not_depend_on_the_texts_encoded_with_it():
     """Padded batches change a text's vector at float rounding; the encoder's vectors are each text's own."""
     texts = ["Wave.", "Pour me some water from the left.", "Pour it gently, please, from the right side of the table.",
              "Go through the upper gap.", "Please pour me some wine.", "Wave to the very right with a big motion.",
