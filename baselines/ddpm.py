@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
 
@@ -101,6 +101,7 @@ class DDPMConfig(MethodConfig):
     beta_end: float = 0.2
     variance: str = "posterior"  # sigma_t^2 = beta~_t ("posterior") or beta_t ("beta")
     clip_x0: float = 0.0  # > 0: clamp x0_hat to [-clip_x0, clip_x0] while sampling (normalised units)
+    sampling_fields: ClassVar[tuple[str, ...]] = ("clip_x0",)
     batch_size: int = 128
     standardize: bool = True  # per-coordinate unit RMS on top of TrajectoryCoordinates (see FlatCoordinates)
     # what the net predicts: "eps" (Ho et al.'s simple loss) or "x0" (the clean trajectory, loss |x0_hat - x0|^2;

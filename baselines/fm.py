@@ -10,7 +10,7 @@ with :class:`mmfp.methods.solvers.ODESolver`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
 
@@ -46,6 +46,7 @@ class FMConfig(MethodConfig):
     prediction: str = "velocity"
     min_remaining: float = 1e-3  # clamp on 1 - s when turning a data prediction into a velocity
     conditioning: str = "input"  # text and time into the first layer ("input") or every layer ("every_layer")
+    sampling_fields: ClassVar[tuple[str, ...]] = ("solver", "ode_steps", "rtol", "atol")
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -23,7 +23,7 @@ midpoint pose (``midpoint``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, ClassVar, Sequence
 
 import torch
 
@@ -60,6 +60,7 @@ class RFMConfig(MethodConfig):
     # RFM field): as for FM and DDPM, the data parameterisation leaves far less noise in the samples
     prediction: str = "velocity"
     min_remaining: float = 1e-3  # clamp on 1 - s when turning a data prediction into a velocity
+    sampling_fields: ClassVar[tuple[str, ...]] = ("solver", "ode_steps")
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -32,6 +32,19 @@ def load(args: argparse.Namespace, with_overrides: bool = True) -> Any:
     return load_params(args.params, args.overrides if with_overrides else None)
 
 
+def sampling_set(args: argparse.Namespace, params: Any, task: str, method: str) -> dict[str, Any]:
+    """The settings of ``method`` on ``task`` that the command's ``--set methods....`` overrides change (to set
+    on a trained model: :func:`mmfp.pipeline.runner.apply_sampling_changes`); empty without such overrides."""
+    method_sets = [o for o in args.overrides if o.split("=", 1)[0].strip().startswith("methods.")]
+    if not method_sets:
+        return {}
+    from mmfp.config import load_params
+    from mmfp.pipeline.runner import sampling_changes
+
+    without = load_params(args.params, [o for o in args.overrides if o not in method_sets])
+    return sampling_changes(params, without, method, task)
+
+
 def threads(params: Any) -> None:
     """``torch.set_num_threads(params.threads)``: explicit in every process."""
     import torch

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from mmfp.cli.common import add_common, check_out, load, threads
+from mmfp.cli.common import add_common, check_out, load, sampling_set, threads
 
 
 def add_parser(sub) -> None:
@@ -35,7 +35,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = check_out(args.out, ".json", "--out", create_parent=True)
     blob = evaluate_to_json(params, task, args.method, args.run, Path(args.checkpoint) if args.checkpoint else None,
                             Path(args.texts) if args.texts else None, out, progress=not args.no_progress,
-                            log_mlflow=not args.no_mlflow)
+                            log_mlflow=not args.no_mlflow, sampling=sampling_set(args, params, task, args.method))
     if out is not None:
         print(f"wrote {out}")
     else:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mmfp.cli.common import add_common, check_out, load, threads
+from mmfp.cli.common import add_common, check_out, load, sampling_set, threads
 
 
 def add_parser(sub) -> None:
@@ -38,7 +38,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
     params = load(args)
     threads(params)
     s = sample_text(params, args.task, args.method, args.text, args.n, args.seed, args.run,
-                    Path(args.checkpoint) if args.checkpoint else None, out, plot)
+                    Path(args.checkpoint) if args.checkpoint else None, out, plot,
+                    sampling=sampling_set(args, params, args.task, args.method))
     if s.npz is not None:
         print(f"wrote {s.npz} ({tuple(s.shape)})")
     if s.png is not None:

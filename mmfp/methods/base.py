@@ -58,6 +58,10 @@ class MethodConfig:
     lr: float = 1e-3
     weight_decay: float = 0.0
     steps_per_epoch: int = 100
+    # the settings read only when sampling: `--set methods.<method>.<task>.<field>=...` on `mmfp sample` and
+    # `mmfp evaluate` changes them on a trained model (mmfp.pipeline.runner.sampling_changes); every other setting
+    # is the checkpoint's own
+    sampling_fields: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
         if self.steps <= 0 or self.steps_per_epoch <= 0:

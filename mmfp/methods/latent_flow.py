@@ -10,6 +10,7 @@ Lightning method that owns these networks is :class:`mmfp.methods.mmfp.MMFP`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 from torch import nn
@@ -56,6 +57,8 @@ class LatentFlowConfig(MethodConfig):
     ode_steps: int = 20
     rtol: float = 1e-5
     atol: float = 1e-5
+    sampling_fields: ClassVar[tuple[str, ...]] = ("solver", "ode_steps", "rtol", "atol", "support_anchor",
+                                                  "support_target")
 
     def __post_init__(self) -> None:
         super().__post_init__()

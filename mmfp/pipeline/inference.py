@@ -211,10 +211,12 @@ def _check_finite(x: torch.Tensor, method: str, text: str, task: str, start: int
 
 def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: int = 0, run_id: str | None = None,
                 checkpoint: Path | None = None, npz: Path | None = None, png: Path | None = None,
-                memory: int | None = None) -> Samples:
+                memory: int | None = None, sampling: dict[str, Any] | None = None) -> Samples:
     """``n`` trajectories for ``text`` from a trained method (MMFP through its fast sampler), streamed to ``npz``
     in chunks and drawn to ``png`` when given; a request that would not fit (see :func:`check_request`; ``memory``
-    overrides the available bytes) or a non-finite sample is refused with one line, and nothing is written."""
+    overrides the available bytes) or a non-finite sample is refused with one line, and nothing is written.
+    ``sampling``: sampling settings to use instead of the checkpoint's (``--set``, see
+    :func:`mmfp.pipeline.runner.apply_sampling_changes`)."""
     from mmfp import tasks
     from mmfp.methods.fast_sampling import FastSampler
     from mmfp.methods.mmfp import MMFP
@@ -227,7 +229,7 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
     n = int(n)
     chunk, fraction = sampling_settings(params)
     data = tasks.load(tasks.check_task_name(task, params), params)
-    model, rid = load_model(params, task, method, run_id, checkpoint, data=data)
+    model, rid = load_model(params, task, method, run_id, checkpoint, data=data, sampling=sampling)
     chunk = check_request(model, n, chunk, fraction, npz, memory)
     sampler = FastSampler(model, **fast_sampling_settings(params)) if isinstance(model, MMFP) else model  # fewer ops
     gen = torch.Generator().manual_seed(seed)
@@ -310,16 +312,17 @@ def sample_text(params: Any, task: str, method: str, text: str, n: int, seed: in
 
 def evaluate_to_json(params: Any, task: str, method: str, run_id: str | None = None, checkpoint: Path | None = None,
                      texts_file: Path | None = None, out: Path | None = None, progress: bool = True,
-                     log_mlflow: bool = True) -> dict[str, Any]:
+                     log_mlflow: bool = True, sampling: dict[str, Any] | None = None) -> dict[str, Any]:
     """Score a trained method with the protocol (on ``texts_file``'s texts instead when given); log the result
-    to MLflow under the model's run (unless ``log_mlflow`` is false) and write it to ``out``. Returns the blob."""
+    to MLflow under the model's run (unless ``log_mlflow`` is false) and write it to ``out``. Returns the blob.
+    ``sampling``: sampling settings to use instead of the checkpoint's (``--set``)."""
     from mmfp import tasks
     from mmfp.evaluation.protocol import evaluate, texts_from_file
     from mmfp.pipeline.runner import load_model
 
     data = tasks.load(task, params)
     texts = texts_from_file(Path(texts_file), data) if texts_file else None
-    model, rid = load_model(params, task, method, run_id, checkpoint, data=data)
+    model, rid = load_model(params, task, method, run_id, checkpoint, data=data, sampling=sampling)
     result = evaluate(model, data, params, texts, progress=progress)
     if not rid:
         from mmfp.pipeline.runner import checkpoint_run_id
@@ -332,7 +335,8 @@ def evaluate_to_json(params: Any, task: str, method: str, run_id: str | None = N
         seed = int(tracking.get_run(params, rid).data.tags.get("seed", 0))
     # the metrics file holds what the model and the seed determine, so that a rerun writes the same bytes (DVC):
     # the model's MLflow run and the sampling time go to MLflow (and the latency benchmark), not into the file
-    blob = {"task": task, "method": method, "seed": int(seed or 0), **result.to_json()}
+    blob = {"task": task, "method": method, "seed": int(seed or 0), **({"sampling": dict(sampling)} if sampling else {}),
+            **result.to_json()}
     if log_mlflow and rid:
         from mmfp.pipeline.evaluation_runs import log_evaluation
 

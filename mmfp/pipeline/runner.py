@@ -392,11 +392,39 @@ def load_manifold_file(params: dict[str, Any], data: TaskData, seed: int, path: 
     return m, checkpoint_run_id(params, m)
 
 
+def sampling_changes(params: dict[str, Any], without_set: dict[str, Any], method: str, task: str) -> dict[str, Any]:
+    """The method settings that ``--set`` changed: the fields of ``method``'s config for ``task`` that differ
+    between ``params`` and ``without_set`` (the same params without the command's ``methods.*`` overrides)."""
+    from dataclasses import fields
+
+    wanted, base = method_config(params, method, task), method_config(without_set, method, task)
+    return {f.name: getattr(wanted, f.name) for f in fields(wanted) if getattr(wanted, f.name) != getattr(base, f.name)}
+
+
+def apply_sampling_changes(model: MotionMethod, changes: dict[str, Any], label: str) -> None:
+    """Set the sampling settings ``changes`` on the trained ``model`` (validated as its config); a training
+    setting is refused with one line, since the checkpoint's weights were trained with its own."""
+    from dataclasses import replace
+
+    cfg = model.config
+    allowed = tuple(getattr(cfg, "sampling_fields", ()))
+    for name, value in changes.items():
+        if name not in allowed:
+            which = f"its sampling settings are {', '.join(allowed)}" if allowed else "it has no sampling settings"
+            raise MMFPError(f"--set methods.{params_key(model.name)}.*.{name}: {name} is a training setting; {label} "
+                            f"was trained with {name}={getattr(cfg, name)!r} (retrain to change it; {which})")
+    replace(cfg, **changes)  # validates the values as the config would
+    for name, value in changes.items():  # in place: the method's parts share this config object
+        setattr(cfg, name, value)
+
+
 def load_model(params: dict[str, Any], task: str, method: str, run_id: str | None = None,
-               checkpoint: Path | None = None, data: TaskData | None = None) -> tuple[MotionMethod, str]:
+               checkpoint: Path | None = None, data: TaskData | None = None,
+               sampling: dict[str, Any] | None = None) -> tuple[MotionMethod, str]:
     """A trained method with its text encoder attached, from a checkpoint file or an MLflow run. The checkpoint
     is read weights-only, its checksum verified, and it must be a ``method`` model of ``task``'s space, horizon
-    and shape (``data``: the task's data, loaded when not given)."""
+    and shape (``data``: the task's data, loaded when not given). ``sampling``: sampling settings to set on it
+    (:func:`sampling_changes`; the checkpoint's own otherwise)."""
     check_supported(method, task, params)
     if checkpoint is not None:
         path, rid = Path(checkpoint), ""
@@ -417,4 +445,6 @@ def load_model(params: dict[str, Any], task: str, method: str, run_id: str | Non
                         f"{encoder.model_name} gives {encoder.dim}-dim ones; set text.model (--set text.model=...) to "
                         "the encoder it was trained with")
     model.attach_text_encoder(encoder)
+    if sampling:
+        apply_sampling_changes(model, sampling, label)
     return model, rid

@@ -115,6 +115,41 @@ def test_texts_file_unknown_attribute_value(trained, capsys, tmp_path):
     assert rc == 2 and "unknown attribute 'colour'" in err
 
 
+def test_set_changes_a_sampling_setting_and_refuses_a_training_one(trained, capsys, tmp_path):
+    """`--set methods.mmfp.toy2d.ode_steps=N` samples the trained model with N steps (the checkpoint's own number
+    otherwise); `--set` of a setting the weights were trained with is a one-line error, and nothing is written."""
+    params, run_id = trained
+    common = ["--task", "toy2d", "--method", "mmfp", "--run", run_id, "--params", str(params)]
+    text = ["--text", "Go to the origin via the left passage.", "-n", "5"]
+    files = {name: tmp_path / f"{name}.npz" for name in ("own", "two", "two_again")}
+    for name, extra in (("own", []), ("two", ["--set", "methods.mmfp.toy2d.ode_steps=2"]),
+                        ("two_again", ["--set", "methods.*.*.ode_steps=2"])):
+        rc, _, err = _run(capsys, "sample", *common, *text, "--out", str(files[name]), *extra)
+        assert rc == 0, err
+    own, two, again = (np.load(files[k])["trajectories"] for k in ("own", "two", "two_again"))
+    assert not np.array_equal(own, two) and np.array_equal(two, again)
+
+    from mmfp.config import load_params
+    from mmfp.pipeline.runner import load_model
+
+    model, _ = load_model(load_params(params), "toy2d", "mmfp", run_id, sampling={"ode_steps": 2})
+    assert model.config.ode_steps == 2 and model.flow.cfg.ode_steps == 2
+
+    never = tmp_path / "never.npz"
+    rc, _, err = _run(capsys, "sample", *common, *text, "--out", str(never), "--set", "methods.mmfp.toy2d.lr=0.5")
+    errors = [line for line in err.strip().splitlines() if "error" in line]  # (MLflow's download bars aside)
+    assert rc == 2 and len(errors) == 1 and "lr is a training setting" in errors[0] and "ode_steps" in errors[0], err
+    assert not never.exists()
+    rc, _, err = _run(capsys, "sample", *common, *text, "--set", "methods.mmfp.toy2d.solver=nope")
+    assert rc == 2 and "solver 'nope' unknown" in err
+
+    res = tmp_path / "eval.json"
+    rc, _, err = _run(capsys, "evaluate", *common, "--no-progress", "--no-mlflow", "--out", str(res),
+                      "--set", "methods.mmfp.toy2d.ode_steps=2")
+    assert rc == 0, err
+    assert json.loads(res.read_text())["sampling"] == {"ode_steps": 2}
+
+
 def test_artifacts_sit_beside_the_sqlite_store(tmp_path, monkeypatch):
     """A process whose params folder differs from the store's (a git worktree sharing the repo's mlflow.db
     through $MLFLOW_TRACKING_URI) must not create experiments whose artifacts live in its own folder."""
