@@ -223,9 +223,12 @@ class TextEncoder:
                  finetuned: str | Path | None = None) -> None:
         """``finetuned``: an encoder folder of :func:`mmfp.text.finetune.write_encoder` whose weights replace the
         base model's transformer (its record must name ``model`` as the base)."""
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise MMFPError(f"text.batch_size must be a positive integer (sentences encoded together), got "
+                            f"{batch_size!r}; e.g. --set text.batch_size=64")
         self.model_name = model
         self.model_path = resolve_model_path(model)
-        self.batch_size = int(batch_size)
+        self.batch_size = batch_size
         key = re.sub(r"[^A-Za-z0-9_.-]+", "_", model if model == DEFAULT_MODEL else Path(model).name or model)
         key = f"{key}-{hashlib.sha256(self.model_path.encode()).hexdigest()[:8]}" if model != DEFAULT_MODEL else key
         self.weights_dir: str | None = None

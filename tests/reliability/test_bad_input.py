@@ -165,6 +165,16 @@ def test_bad_set(env, capsys, item, needle):
     assert n_runs(env) == before
 
 
+@pytest.mark.parametrize("value", ["0", "-3", "2.5", "abc"])
+def test_bad_text_batch_size(env, capsys, tmp_path, value):
+    """text.batch_size reaches sentence-transformers only as a positive integer: anything else is one line, and
+    nothing is written."""
+    out = tmp_path / "embed.json"
+    user_error(capsys, "embed", "--task", "toy2d", "--params", env, "--out", out, "--set", f"text.batch_size={value}",
+               needle="text.batch_size")
+    assert not out.exists()
+
+
 def test_non_finite_in_typed_configs():
     from mmfp.config import from_mapping
     from mmfp.errors import MMFPError
