@@ -57,8 +57,9 @@ def matmul_gflops(dtype_name: str = "float32", size: int = 1024) -> float:
         torch.set_num_threads(threads)
 
 
-def header(title: str, command: str) -> str:
-    """Markdown header: title, the command that wrote the report, machine, threads, torch, commit, date."""
+def header(title: str, command: str, commit: str | None = None) -> str:
+    """Markdown header: title, the command that wrote the report, machine, threads, torch, commit (``commit``, the
+    one measured, where it is not this checkout's HEAD: a clone's), date."""
     import torch
 
     from mmfp.pipeline.tracking import git_commit
@@ -67,7 +68,7 @@ def header(title: str, command: str) -> str:
         f"# {title}",
         "",
         f"Written by `{command}`. Machine: {cpu_model()}, {os.cpu_count()} logical CPUs; torch {torch.__version__}, "
-        f"{torch.get_num_threads()} thread(s); commit `{git_commit(REPO)[:12]}`; "
+        f"{torch.get_num_threads()} thread(s); commit `{(commit or git_commit(REPO))[:12]}`; "
         f"{datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}. One thread's 1024^2 matmul: "
         f"{matmul_gflops('float32'):.0f} GFLOP/s float32, {matmul_gflops('bfloat16'):.0f} bfloat16.",
         "",

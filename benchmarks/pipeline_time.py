@@ -262,7 +262,7 @@ def report(record: dict, total_s: float, install_s: float, command: str, cmdline
     title = "The quick check from a clean clone" if quick else "The whole pipeline from a clean clone"
     if seeds:
         title += f", seeds {seeds} only"
-    lines = [header(title, cmdline),
+    lines = [header(title, cmdline, commit),
              f"Command (the README's, run in a fresh clone of commit `{commit[:12]}`"
              + (f", with the clone's params.yaml set to `seeds: {seeds}`" if seeds else "") + "):",
              "", f"    {command}", "",

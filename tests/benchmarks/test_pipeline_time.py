@@ -251,3 +251,11 @@ def test_from_scratch_is_refused_with_the_quick_check():
     pt = load_script("pipeline_time")
     with pytest.raises(SystemExit, match="--from-scratch"):
         pt.main(["--quick", "--from-scratch"])
+
+
+def test_the_report_header_names_the_commit_that_was_measured():
+    """A report on a clone names the clone's commit, not the checkout's HEAD the script was started from."""
+    common = load_script("_common")
+    measured = "0123456789abcdef0123456789abcdef01234567"
+    assert f"commit `{measured[:12]}`" in common.header("t", "cmd", measured)
+    assert f"commit `{measured[:12]}`" not in common.header("t", "cmd")
