@@ -71,6 +71,16 @@ def schedule_terms(betas: torch.Tensor) -> dict[str, torch.Tensor]:
     }
 
 
+def respaced_betas(abar: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+    """Betas (n,) of the chain that visits only the timesteps ``steps`` (n,) long, increasing, of a schedule with
+    cumulative products ``abar`` (K,) (Nichol & Dhariwal 2021, "respacing"): beta'_i = 1 - abar_{s_i} / abar_{s_{i-1}}
+    (abar before the first one: 1). Its cumulative products are abar[steps], so q(x_s | x_0) is unchanged at every
+    visited step and a net trained on all K steps samples the shorter chain; ``steps = 0..K-1`` gives the betas
+    back."""
+    a = abar[steps]
+    return 1 - a / torch.cat([a.new_ones(1), a[:-1]])
+
+
 def q_sample(x0: torch.Tensor, t: torch.Tensor, eps: torch.Tensor, abar: torch.Tensor) -> torch.Tensor:
     """x_t = sqrt(abar_t) x_0 + sqrt(1 - abar_t) eps; x0, eps (B, D), t (B,) long."""
     a = abar[t].unsqueeze(-1)
@@ -101,7 +111,10 @@ class DDPMConfig(MethodConfig):
     beta_end: float = 0.2
     variance: str = "posterior"  # sigma_t^2 = beta~_t ("posterior") or beta_t ("beta")
     clip_x0: float = 0.0  # > 0: clamp x0_hat to [-clip_x0, clip_x0] while sampling (normalised units)
-    sampling_fields: ClassVar[tuple[str, ...]] = ("clip_x0",)
+    # 2 .. diffusion_steps - 1: sample the respaced chain of that many evenly spaced timesteps (first and last
+    # included; :func:`respaced_betas`); 0: all diffusion_steps (Ho et al.'s ancestral sampler)
+    sample_steps: int = 0
+    sampling_fields: ClassVar[tuple[str, ...]] = ("clip_x0", "sample_steps")
     batch_size: int = 128
     standardize: bool = True  # per-coordinate unit RMS on top of TrajectoryCoordinates (see FlatCoordinates)
     # what the net predicts: "eps" (Ho et al.'s simple loss) or "x0" (the clean trajectory, loss |x0_hat - x0|^2;
@@ -123,6 +136,9 @@ class DDPMConfig(MethodConfig):
             raise MMFPError("ddpm: need 0 < beta_start <= beta_end < 1")
         if self.clip_x0 < 0:
             raise MMFPError("ddpm: clip_x0 must be >= 0 (0 = off)")
+        if self.sample_steps == 1 or not 0 <= self.sample_steps <= self.diffusion_steps:
+            raise MMFPError(f"ddpm: sample_steps must be 0 (all) or 2 to diffusion_steps ({self.diffusion_steps}), "
+                            f"got {self.sample_steps}")
 
 
 class DDPM(MotionMethod):
@@ -167,19 +183,32 @@ class DDPM(MotionMethod):
         loss = ((self.eps_net(xt, c, self._time(t)) - target) ** 2).mean()
         return loss, {f"{cfg.prediction}_mse": loss.detach()}
 
+    def sampling_chain(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The timesteps (n,) the sampler visits and the chain's coefficients (n,) indexed by visit: all
+        diffusion_steps with the trained schedule's terms, or ``sample_steps`` evenly spaced ones with the
+        respaced chain's (:func:`respaced_betas`, computed in float64 like the schedule)."""
+        cfg: DDPMConfig = self.config
+        K, n = cfg.diffusion_steps, cfg.sample_steps
+        if n in (0, K):
+            return torch.arange(K), self.terms
+        steps = torch.linspace(0, K - 1, n, dtype=torch.float64).round().long()
+        full = schedule_terms(beta_schedule(cfg.schedule, K, cfg.beta_start, cfg.beta_end))
+        return steps, {k: v.float() for k, v in schedule_terms(respaced_betas(full["abar"], steps)).items()}
+
     @torch.no_grad()
     def sample_flat(self, c: torch.Tensor, generator: noise.Noise = None) -> torch.Tensor:
         """c (B, c_dim) text vectors -> x_0 samples (B, D) in normalised flat coordinates."""
         cfg: DDPMConfig = self.config
-        terms = self.terms
+        timesteps, terms = self.sampling_chain()
         B = c.shape[0]
         x = noise.randn((B, self.coords.dim), generator)
         # the posterior mean and the noise are applied in place on the step's one new tensor (the same operations in
         # the same order as posterior_mean, so the same numbers): one (B, D) tensor per step instead of five
-        for k in reversed(range(cfg.diffusion_steps)):
-            t = torch.full((B,), k, dtype=torch.long)
+        for k in reversed(range(len(timesteps))):
+            t = torch.full((B,), int(timesteps[k]), dtype=torch.long)
             out = self.eps_net(x, c, self._time(t))
-            x0 = out if cfg.prediction == "x0" else predict_x0(x, t, out, terms["abar"])
+            x0 = out if cfg.prediction == "x0" else predict_x0(x, torch.full((B,), k, dtype=torch.long), out,
+                                                                terms["abar"])
             if cfg.clip_x0 > 0:
                 x0 = x0.clamp(-cfg.clip_x0, cfg.clip_x0)
             mean = torch.mul(x0, terms["coef_x0"][k])  # the net's output may be a view: not written to

@@ -223,9 +223,10 @@ class TextEncoder:
                  finetuned: str | Path | None = None) -> None:
         """``finetuned``: an encoder folder of :func:`mmfp.text.finetune.write_encoder` whose weights replace the
         base model's transformer (its record must name ``model`` as the base)."""
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        if isinstance(batch_size, (bool, np.bool_)) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise MMFPError(f"text.batch_size must be a positive integer (sentences encoded together), got "
                             f"{batch_size!r}; e.g. --set text.batch_size=64")
+        batch_size = int(batch_size)  # a NumPy integer from a library caller, as a plain int
         self.model_name = model
         self.model_path = resolve_model_path(model)
         self.batch_size = batch_size

@@ -165,6 +165,52 @@ def test_ddpm_in_place_sampler_gives_the_reference_samples_bit_for_bit(predictio
     assert torch.equal(got, ref)
 
 
+def test_respaced_betas_keep_the_visited_marginals():
+    """The respaced chain's cumulative products are the schedule's at the visited steps; all steps give the betas."""
+    from baselines.ddpm import respaced_betas
+
+    betas = beta_schedule("linear", 100, 1e-3, 0.2)
+    abar = schedule_terms(betas)["abar"]
+    assert torch.allclose(respaced_betas(abar, torch.arange(100)), betas, rtol=1e-12, atol=1e-15)
+    steps = torch.tensor([0, 9, 33, 66, 99])
+    new = schedule_terms(respaced_betas(abar, steps))
+    assert torch.allclose(new["abar"], abar[steps], rtol=1e-12)
+    assert (new["betas"] > 0).all() and (new["betas"] < 1).all()
+    assert new["betas"][1] > betas[9]  # a jump of 24 steps removes more signal than one step does
+
+
+def _small_ddpm(**kw):
+    spec = TaskSpec("toy2d", "R2", 6, (2,), 8)
+    torch.manual_seed(0)
+    model = DDPM(DDPMConfig(hidden=(16, 16), text_hidden=(8,), diffusion_steps=12, batch_size=4, prediction="x0",
+                            clip_x0=3.0, **kw), spec)
+    model.setup_data({"x": torch.randn(3, 6, 2, generator=torch.Generator().manual_seed(0))})
+    return model
+
+
+def test_ddpm_sample_steps_all_is_the_full_chain_and_fewer_visit_fewer_steps():
+    from mmfp.core import noise
+
+    c = torch.randn(2, 8).repeat_interleave(5, dim=0)
+    full = _small_ddpm()
+    with torch.no_grad():
+        ref = full.sample_flat(c, noise.TextStreams.seeded([3, 4], 5))
+        full.config.sample_steps = 12  # all of them, spelled out: the same chain
+        assert torch.equal(full.sample_flat(c, noise.TextStreams.seeded([3, 4], 5)), ref)
+    short = _small_ddpm(sample_steps=4)
+    short.load_state_dict(full.state_dict())
+    visited = []  # the timestep of each call of the net, from its time input (t + 1) / K
+    short.eps_net.register_forward_pre_hook(lambda m, args: visited.append(round(float(args[2][0]) * 12) - 1))
+    with torch.no_grad():
+        got = short.sample_flat(c, noise.TextStreams.seeded([3, 4], 5))
+    assert visited == [11, 7, 4, 0]  # evenly spaced from the last step to the first
+    assert got.shape == ref.shape and torch.isfinite(got).all() and not torch.equal(got, ref)
+    with pytest.raises(MMFPError, match="sample_steps"):
+        DDPMConfig(diffusion_steps=12, sample_steps=13)
+    with pytest.raises(MMFPError, match="sample_steps"):
+        DDPMConfig(diffusion_steps=12, sample_steps=1)
+
+
 def test_bad_configs_are_named():
     with pytest.raises(MMFPError, match="schedule"):
         DDPMConfig(schedule="quadratic")

@@ -113,3 +113,14 @@ def test_a_vector_does_not_depend_on_the_texts_encoded_with_it():
         assert torch.equal(TextEncoder(cache_dir=None).encode(texts), alone)
     finally:
         torch.set_num_threads(threads)
+
+
+def test_batch_size_takes_numpy_integers_and_refuses_numpy_bools(tmp_path):
+    """A library caller's NumPy integer is a batch size like a plain int; a NumPy bool is not one."""
+    import numpy as np
+
+    enc = TextEncoder(cache_dir=tmp_path, batch_size=np.int64(8))
+    assert enc.batch_size == 8 and type(enc.batch_size) is int
+    for bad in (np.bool_(True), np.int32(0), np.float64(4.0)):
+        with pytest.raises(MMFPError, match="text.batch_size"):
+            TextEncoder(cache_dir=tmp_path, batch_size=bad)
