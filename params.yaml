@@ -244,6 +244,7 @@ methods:
       variance: posterior
       prediction: x0          # x0 (not Ho et al.'s eps): eps left pouring samples at chance accuracy (50/20/10 %, seed 0)
       clip_x0: 5.0            # clamp x0_hat while sampling (Ho et al.'s sampler clips to the data range): ~1.1 max |x0| of the demos
+      sample_steps: 0         # sampling only: 0 = every diffusion step; n >= 2 = a respaced chain of n of them (if fewer)
       batch_size: 128
       standardize: true
       steps: 6000
@@ -251,7 +252,10 @@ methods:
       lr: 1.0e-3
       weight_decay: 0.0
     toy2d: {clip_x0: 4.0}                 # demos' max |x0| = 3.6; tuned: configs/tuned/ddpm-toy2d.yaml
-    pouring: {batch_size: 64, steps: 3000}    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6; study best not applied
+    # D = 2880; ~3-4 min on one thread; max |x0| = 4.6; study best not applied. Sampled on 50 of the 100 steps:
+    # every table metric as at 100 within the seeds' spread (3 seeds; docs/benchmarks.md), half the evaluation
+    pouring: {batch_size: 64, steps: 3000, sample_steps: 50}
+    # waving keeps all 100 sampling steps: at 50 its robust MMD L1 rose 0.0091 -> 0.0157 (3 seeds)
     waving: {batch_size: 64, steps: 2500, clip_x0: 5.8} # D = 5040; ~3-4 min on one thread; max |x0| = 5.3; tuned: configs/tuned/ddpm-waving.yaml
   fm:     # baselines/fm.py: flow matching in flat normalised trajectory coordinates (R^n tasks)
     default:

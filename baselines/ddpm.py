@@ -111,8 +111,8 @@ class DDPMConfig(MethodConfig):
     beta_end: float = 0.2
     variance: str = "posterior"  # sigma_t^2 = beta~_t ("posterior") or beta_t ("beta")
     clip_x0: float = 0.0  # > 0: clamp x0_hat to [-clip_x0, clip_x0] while sampling (normalised units)
-    # 2 .. diffusion_steps - 1: sample the respaced chain of that many evenly spaced timesteps (first and last
-    # included; :func:`respaced_betas`); 0: all diffusion_steps (Ho et al.'s ancestral sampler)
+    # >= 2: sample the respaced chain of that many evenly spaced timesteps (first and last included;
+    # :func:`respaced_betas`), every one when diffusion_steps is not more; 0: every diffusion step (Ho et al.)
     sample_steps: int = 0
     sampling_fields: ClassVar[tuple[str, ...]] = ("clip_x0", "sample_steps")
     batch_size: int = 128
@@ -136,9 +136,8 @@ class DDPMConfig(MethodConfig):
             raise MMFPError("ddpm: need 0 < beta_start <= beta_end < 1")
         if self.clip_x0 < 0:
             raise MMFPError("ddpm: clip_x0 must be >= 0 (0 = off)")
-        if self.sample_steps == 1 or not 0 <= self.sample_steps <= self.diffusion_steps:
-            raise MMFPError(f"ddpm: sample_steps must be 0 (all) or 2 to diffusion_steps ({self.diffusion_steps}), "
-                            f"got {self.sample_steps}")
+        if self.sample_steps == 1 or self.sample_steps < 0:
+            raise MMFPError(f"ddpm: sample_steps must be 0 (every diffusion step) or at least 2, got {self.sample_steps}")
 
 
 class DDPM(MotionMethod):
@@ -185,11 +184,11 @@ class DDPM(MotionMethod):
 
     def sampling_chain(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The timesteps (n,) the sampler visits and the chain's coefficients (n,) indexed by visit: all
-        diffusion_steps with the trained schedule's terms, or ``sample_steps`` evenly spaced ones with the
-        respaced chain's (:func:`respaced_betas`, computed in float64 like the schedule)."""
+        diffusion_steps with the trained schedule's terms, or ``sample_steps`` evenly spaced ones (when fewer) with
+        the respaced chain's (:func:`respaced_betas`, computed in float64 like the schedule)."""
         cfg: DDPMConfig = self.config
         K, n = cfg.diffusion_steps, cfg.sample_steps
-        if n in (0, K):
+        if n == 0 or n >= K:
             return torch.arange(K), self.terms
         steps = torch.linspace(0, K - 1, n, dtype=torch.float64).round().long()
         full = schedule_terms(beta_schedule(cfg.schedule, K, cfg.beta_start, cfg.beta_end))

@@ -195,8 +195,9 @@ def test_ddpm_sample_steps_all_is_the_full_chain_and_fewer_visit_fewer_steps():
     full = _small_ddpm()
     with torch.no_grad():
         ref = full.sample_flat(c, noise.TextStreams.seeded([3, 4], 5))
-        full.config.sample_steps = 12  # all of them, spelled out: the same chain
-        assert torch.equal(full.sample_flat(c, noise.TextStreams.seeded([3, 4], 5)), ref)
+        for every in (12, 50):  # as many as the diffusion steps, or more: the same chain
+            full.config.sample_steps = every
+            assert torch.equal(full.sample_flat(c, noise.TextStreams.seeded([3, 4], 5)), ref)
     short = _small_ddpm(sample_steps=4)
     short.load_state_dict(full.state_dict())
     visited = []  # the timestep of each call of the net, from its time input (t + 1) / K
@@ -206,7 +207,7 @@ def test_ddpm_sample_steps_all_is_the_full_chain_and_fewer_visit_fewer_steps():
     assert visited == [11, 7, 4, 0]  # evenly spaced from the last step to the first
     assert got.shape == ref.shape and torch.isfinite(got).all() and not torch.equal(got, ref)
     with pytest.raises(MMFPError, match="sample_steps"):
-        DDPMConfig(diffusion_steps=12, sample_steps=13)
+        DDPMConfig(diffusion_steps=12, sample_steps=-2)
     with pytest.raises(MMFPError, match="sample_steps"):
         DDPMConfig(diffusion_steps=12, sample_steps=1)
 
