@@ -12,6 +12,8 @@ methods:
     # fewer solver steps: evaluation of the trajectory-space baselines (10 samples x 180 pouring texts through a
     # 512-wide net per step) is what the quick check spends most on
     "*": {steps: 100, ode_steps: 4, diffusion_steps: 10}
+  # the full run samples pouring DDPM on a respaced chain (50 of its 100 steps): 5 of the quick profile's 10 here
+  ddpm: {pouring: {sample_steps: 5}}
 text:
   finetune: {max_steps: 5}    # a few steps of the text encoder's fine-tuning (the full run: 2 epochs)
 evaluation:
