@@ -217,7 +217,6 @@ class Toy2DTask(Task):
     name = "toy2d"
     space = "R2"
     attribute_names = ("passage",)
-    report_robust_mmd = False  # the paper's Table I has no robust-MMD columns
 
     def geometry(self) -> Toy2DGeometry:
         return Toy2DGeometry.from_params(self.config())
