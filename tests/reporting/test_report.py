@@ -125,3 +125,15 @@ def test_robust_accuracy_columns_when_the_metrics_have_them(metrics_dir, tmp_pat
     assert mmp_line.count("–") >= 3
     csv = pd.read_csv(out / "pouring.csv")
     assert set(csv[csv.metric == "robust_accuracy"]["column"]) == {"style", "direction", "both"}
+
+
+@pytest.mark.parametrize("name", ["toy2d", "pouring", "waving"])
+def test_every_builtin_table_has_robust_mmd_per_level(name):
+    """Each built-in task's table reports robust MMD at every text level, next to MMD and the robust accuracies."""
+    from mmfp.reporting.tables import columns_of
+
+    task = tasks.get_task(name)
+    cols = columns_of(task)
+    levels = [f"level {lv}" for lv in task.levels()]
+    assert [c for m, c in cols if m == "robust_mmd"] == levels
+    assert [c for m, c in cols if m == "mmd"] == levels
