@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import shutil
+import sys
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 
 @contextmanager
@@ -25,11 +26,29 @@ def atomic_folder(out_dir: Path) -> Iterator[Path]:
         raise
 
 
+def canonical_tree(obj: Any) -> Any:
+    """``obj`` with every ``str`` interned and every plain dict, list and tuple rebuilt (other objects, tensors
+    among them, as they are). Pickle writes an object it has seen before as a reference to it, so the bytes of two
+    equal trees depended on which of their strings were one object: a checkpoint loaded and saved again (its
+    strings unpickled) gave other bytes than the one trained (its strings literals of the code), with the same
+    content. Interned, equal strings are one object in every tree, and rebuilt containers are never shared."""
+    if isinstance(obj, str):
+        return sys.intern(str(obj))
+    if type(obj) is dict:
+        return {canonical_tree(k): canonical_tree(v) for k, v in obj.items()}
+    if type(obj) is list:
+        return [canonical_tree(v) for v in obj]
+    if type(obj) is tuple:
+        return tuple(canonical_tree(v) for v in obj)
+    return obj
+
+
 def save_torch(obj, path: str | Path) -> Path:
-    """``torch.save(obj)`` to ``path`` atomically, with the same bytes for the same ``obj`` whatever the file is
-    called: ``torch.save`` to a file names the zip archive inside after the file (here a temporary, process-unique
-    name), so it is written to memory first (archive name ``archive``), then to a sibling file that replaces
-    ``path``. DVC compares outputs by their bytes."""
+    """``torch.save(obj)`` to ``path`` atomically, with the same bytes for equal ``obj`` whatever the file is
+    called and wherever its strings came from (:func:`canonical_tree`): ``torch.save`` to a file names the zip
+    archive inside after the file (here a temporary, process-unique name), so it is written to memory first
+    (archive name ``archive``), then to a sibling file that replaces ``path``. DVC compares outputs by their
+    bytes."""
     import io
     import os
 
@@ -37,7 +56,7 @@ def save_torch(obj, path: str | Path) -> Path:
 
     path = Path(path)
     buf = io.BytesIO()
-    torch.save(obj, buf)
+    torch.save(canonical_tree(obj), buf)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # same folder: the rename is atomic
     try:

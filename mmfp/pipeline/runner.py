@@ -122,16 +122,33 @@ def manifold_hash(params: dict[str, Any], task: str, seed: int) -> str:
                         "seed": seed})
 
 
+def manifold_reuse_key(params: dict[str, Any], data: TaskData, seed: int) -> str:
+    """What a trained manifold must share with the one this call would train to be reused for it: its params and
+    seed (:func:`manifold_hash`), the demonstrations (:meth:`TaskData.fingerprint`) and the source files of the
+    code that trains it (the import closure of this module and the manifold's and task's modules,
+    :mod:`mmfp.pipeline.code_deps`). The params alone are not enough: after a fix to the manifold's code, or with
+    other demonstrations under the same data path, a workspace whose MLflow store holds the old manifold would
+    reuse it where a clean clone trains a new one."""
+    from mmfp.methods.registry import method_module
+    from mmfp.pipeline import code_deps
+    from mmfp.tasks.registry import task_module
+
+    code = code_deps.code_fingerprint([__name__, method_module("manifold"), task_module(data.name)])["sha256"]
+    return params_hash({"manifold": manifold_hash(params, data.name, seed), "data": data.fingerprint(), "code": code})
+
+
 def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: bool = True,
                           out: Path | None = None) -> tuple[MotionManifold, str]:
-    """The motion manifold for (task, seed, params): reused from a finished MLflow run, else trained."""
+    """The motion manifold for (task, seed, params): ``out`` or a finished MLflow run when its
+    :func:`manifold_reuse_key` is this call's (same params, data and code), else trained."""
     h = manifold_hash(params, data.name, seed)
+    key = manifold_reuse_key(params, data, seed)
     if out is not None and Path(out).exists():
         m = load_checkpoint(out)  # an unsafe, corrupt or truncated file is refused (one line), not trained over
-        if isinstance(m, MotionManifold) and m.params_hash == h:
+        if isinstance(m, MotionManifold) and m.params_hash == h and (m.meta or {}).get("reuse_key") == key:
             check_matches(m.checkpoint(), out, **expectation(data))
             return m, checkpoint_run_id(params, m)
-    for run in tracking.find_runs(params, data.name, {"stage": "manifold", "params_hash": h}):
+    for run in tracking.find_runs(params, data.name, {"stage": "manifold", "params_hash": h, "reuse_key": key}):
         try:
             path = tracking.download_checkpoint(params, run.info.run_id)
         except MMFPError:
@@ -144,19 +161,21 @@ def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, pro
             Path(out).parent.mkdir(parents=True, exist_ok=True)
             m.save(out)
         return m, run.info.run_id
-    return train_manifold(params, data, seed, progress=progress, out=out)
+    return train_manifold(params, data, seed, progress=progress, out=out, reuse_key=key)
 
 
 def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: bool = True,
-                   out: Path | None = None) -> tuple[MotionManifold, str]:
+                   out: Path | None = None, reuse_key: str | None = None) -> tuple[MotionManifold, str]:
     """Train the motion manifold in its own MLflow run (resumable, see :func:`resume_for`); everything that can be
-    checked is checked before the run opens (config, ``out``'s folder, the artifact store)."""
+    checked is checked before the run opens (config, ``out``'s folder, the artifact store). The run and the
+    checkpoint carry its :func:`manifold_reuse_key` (``reuse_key``: computed already)."""
     raw = merged_section(params, "manifold", None, data.name)
     ManifoldConfig.from_dict(raw)  # a bad config is a one-line error, before any run exists
     check_outputs(params, data.name, [out])
     h = manifold_hash(params, data.name, seed)
+    key = reuse_key or manifold_reuse_key(params, data, seed)
     resume = resume_for(params, data.name, "manifold", seed, h)
-    extra = _resume_tags(resume, f"manifold on {data.name} seed {seed}")
+    extra = {"reuse_key": key, **_resume_tags(resume, f"manifold on {data.name} seed {seed}")}
     with tracking.run(params, data.name, "manifold", seed, "manifold", h, extra_tags=extra) as active:
         import mlflow
 
@@ -165,7 +184,7 @@ def train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: 
         resume = _with_run(resume, active.info.run_id)
         model = fit_manifold(params, data, seed, logger=_mlflow_logger(params, active.info.run_id), progress=progress,
                              resume=resume)
-        model.meta = checkpoint_meta(data.name, "manifold", seed, h)
+        model.meta = {**checkpoint_meta(data.name, "manifold", seed, h), "reuse_key": key}
         with torch.no_grad():
             from mmfp.core.geometry import trajectory_distance_sq
 
@@ -287,8 +306,11 @@ def checkpoint_run_id(params: dict[str, Any], model) -> str:
     if not meta.get("stage_hash") or not meta.get("task"):
         return ""
     stage = "manifold" if meta.get("method") == "manifold" else "model"
-    runs = tracking.find_runs(params, str(meta["task"]), {"stage": stage, "method": str(meta["method"]),
-                                                         "seed": str(meta["seed"]), "params_hash": str(meta["stage_hash"])})
+    filters = {"stage": stage, "method": str(meta["method"]), "seed": str(meta["seed"]),
+               "params_hash": str(meta["stage_hash"])}
+    if meta.get("reuse_key"):  # a manifold's: the run that trained it on the same data and code
+        filters["reuse_key"] = str(meta["reuse_key"])
+    runs = tracking.find_runs(params, str(meta["task"]), filters)
     return runs[0].info.run_id if runs else ""
 
 
