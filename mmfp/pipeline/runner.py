@@ -367,6 +367,11 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
             manifold, manifold_run = get_or_train_manifold(params, data, seed, progress=progress, out=manifold_path)
         extra["manifold_run_id"] = manifold_run
         stage_hash = params_hash([stage_hash, manifold_hash(params, task, seed)])
+    key = training_key(params, cls, method, data, seed, encoder, manifold)
+    extra["training_key"] = key
+    reused = _reuse_trained(params, cls, method, data, seed, stage_hash, key, encoder, extra, out)
+    if reused is not None:
+        return reused
     resume = resume_for(params, task, method, seed, stage_hash)
     extra.update(_resume_tags(resume, f"{method} on {task} seed {seed}"))
     with tracking.run(params, task, method, seed, "model", stage_hash, extra_tags=extra,
@@ -386,6 +391,59 @@ def train_method(params: dict[str, Any], task: str, method: str, seed: int, prog
             for f in training_figures(model, data, Path(tmp)):
                 mlflow.log_artifact(str(f), artifact_path="figures")
         return active.info.run_id
+
+
+def training_key(params: dict[str, Any], cls: type[MotionMethod], method: str, data: TaskData, seed: int,
+                 encoder: TextEncoder, manifold: MotionManifold | None) -> str:
+    """What a trained model must share with the one :func:`train_method` would train to stand in for it: the
+    method's settings for the task less its sampling settings (``sampling_fields``: read only when sampling), the
+    task's config and demonstrations, the seed, the text vectors' identity, the manifold it was trained on, and the
+    source files of the code that trains it (this module's, the method's and the task's import closures)."""
+    from mmfp.methods.registry import method_module
+    from mmfp.pipeline import code_deps
+    from mmfp.tasks.registry import task_module
+
+    sampling = set(getattr(cls.config_cls, "sampling_fields", ()))
+    section = {k: v for k, v in merged_section(params, "methods", params_key(method), data.name).items()
+               if k not in sampling}
+    code = code_deps.code_fingerprint([__name__, method_module(method), task_module(data.name)])["sha256"]
+    return params_hash({"task": data.task.config(), "method": method, "config": section, "seed": seed,
+                        "data": data.fingerprint(), "text": encoder.identity, "code": code,
+                        "manifold": (manifold.meta or {}).get("reuse_key", manifold.params_hash) if manifold else None})
+
+
+def _reuse_trained(params: dict[str, Any], cls: type[MotionMethod], method: str, data: TaskData, seed: int,
+                   stage_hash: str, key: str, encoder: TextEncoder, tags: dict[str, str],
+                   out: Path | None) -> str | None:
+    """When a finished run trained this model under other sampling settings only (same :func:`training_key`,
+    other stage hash), its weights are what training would give again: log a run of its own that carries them
+    with this config's sampling settings (tag ``reused_from``), write ``out``, and return the new run's id.
+    ``None``: no such run, train."""
+    runs = [r for r in tracking.find_runs(params, data.name, {"stage": "model", "method": method, "seed": str(seed),
+                                                              "training_key": key})
+            if r.data.tags.get("params_hash") != stage_hash]
+    for run in runs:
+        try:
+            path = tracking.download_checkpoint(params, run.info.run_id)
+        except MMFPError:
+            continue
+        model = load_checkpoint(path, f"model/model.pt of run {run.info.run_id}", expect=expectation(data, method))
+        wanted = method_config(params, method, data.name)
+        apply_sampling_changes(model, {f: getattr(wanted, f) for f in cls.config_cls.sampling_fields
+                                       if getattr(wanted, f) != getattr(model.config, f)}, "the reused model")
+        model.meta = checkpoint_meta(data.name, method, seed, stage_hash, text_encoder=encoder.identity)
+        print(f"mmfp: {method} on {data.name} seed {seed}: reusing the weights of run {run.info.run_id} (only "
+              f"sampling settings differ)", file=sys.stderr)
+        with tracking.run(params, data.name, method, seed, "model", stage_hash,
+                          extra_tags={**tags, "reused_from": run.info.run_id},
+                          detail="latent flow" if cls.needs_manifold else None) as active:
+            import mlflow
+
+            _log_params(mlflow, "method", merged_section(params, "methods", params_key(method), data.name))
+            mlflow.log_params({"seed": seed, "text.model": params.get("text", {}).get("model", "")})
+            _log_checkpoint(mlflow, model, out)
+            return active.info.run_id
+    return None
 
 
 def resolve_run(params: dict[str, Any], task: str, method: str, run_id: str | None) -> str:
