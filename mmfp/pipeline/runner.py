@@ -129,12 +129,17 @@ def manifold_reuse_key(params: dict[str, Any], data: TaskData, seed: int) -> str
     :mod:`mmfp.pipeline.code_deps`). The params alone are not enough: after a fix to the manifold's code, or with
     other demonstrations under the same data path, a workspace whose MLflow store holds the old manifold would
     reuse it where a clean clone trains a new one."""
+    return params_hash({"manifold": manifold_hash(params, data.name, seed), "data": data.fingerprint(),
+                        "code": _training_code("manifold", data.name)})
+
+
+def _training_code(method: str, task: str) -> str:
+    """sha256 over the source files of the import closure of this module and of ``method``'s and ``task``'s."""
     from mmfp.methods.registry import method_module
     from mmfp.pipeline import code_deps
     from mmfp.tasks.registry import task_module
 
-    code = code_deps.code_fingerprint([__name__, method_module("manifold"), task_module(data.name)])["sha256"]
-    return params_hash({"manifold": manifold_hash(params, data.name, seed), "data": data.fingerprint(), "code": code})
+    return str(code_deps.code_fingerprint([__name__, method_module(method), task_module(task)])["sha256"])
 
 
 def get_or_train_manifold(params: dict[str, Any], data: TaskData, seed: int, progress: bool = True,
@@ -399,16 +404,11 @@ def training_key(params: dict[str, Any], cls: type[MotionMethod], method: str, d
     method's settings for the task less its sampling settings (``sampling_fields``: read only when sampling), the
     task's config and demonstrations, the seed, the text vectors' identity, the manifold it was trained on, and the
     source files of the code that trains it (this module's, the method's and the task's import closures)."""
-    from mmfp.methods.registry import method_module
-    from mmfp.pipeline import code_deps
-    from mmfp.tasks.registry import task_module
-
     sampling = set(getattr(cls.config_cls, "sampling_fields", ()))
     section = {k: v for k, v in merged_section(params, "methods", params_key(method), data.name).items()
                if k not in sampling}
-    code = code_deps.code_fingerprint([__name__, method_module(method), task_module(data.name)])["sha256"]
     return params_hash({"task": data.task.config(), "method": method, "config": section, "seed": seed,
-                        "data": data.fingerprint(), "text": encoder.identity, "code": code,
+                        "data": data.fingerprint(), "text": encoder.identity, "code": _training_code(method, data.name),
                         "manifold": (manifold.meta or {}).get("reuse_key", manifold.params_hash) if manifold else None})
 
 
