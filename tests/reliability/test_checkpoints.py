@@ -106,7 +106,7 @@ def _newest_run_paths(world, capsys, tmp_path, marker: Path, rid: str) -> None:
     rc, _, err = run_cli(capsys, "evaluate", "--task", "toy2d", "--method", "mmfp", "--params", world["params_file"],
                       "--no-progress", "--no-mlflow", "--out", tmp_path / "e.json")
     assert_one_line_error(rc, err, "pickled code")
-    with pytest.raises(MMFPError, match="pickled code"):  # a manifold run found by its params hash
+    with pytest.raises(MMFPError, match="pickled code"):  # a manifold run found by its params hash and reuse key
         get_or_train_manifold(world["params"], world["data"], 0, progress=False)
     assert not marker.exists() and not out.exists() and not (tmp_path / "e.json").exists()
 
@@ -125,7 +125,7 @@ def test_payload_refused_from_newest_mlflow_run(world, capsys, tmp_path):
     import mlflow
 
     from mmfp.pipeline import tracking
-    from mmfp.pipeline.runner import manifold_hash
+    from mmfp.pipeline.runner import manifold_hash, manifold_reuse_key
 
     marker = tmp_path / "MARKER"
     bad = write_payload(tmp_path / "model.pt", marker)
@@ -134,7 +134,9 @@ def test_payload_refused_from_newest_mlflow_run(world, capsys, tmp_path):
         params = world["params"]
         with tracking.run(params, "toy2d", "mmfp", 0, "model", "payload") as active:
             mlflow.log_artifact(str(bad), artifact_path="model")
-        with tracking.run(params, "toy2d", "manifold", 0, "manifold", manifold_hash(params, "toy2d", 0)):
+        key = manifold_reuse_key(params, world["data"], 0)  # what reuse looks a manifold run up by
+        with tracking.run(params, "toy2d", "manifold", 0, "manifold", manifold_hash(params, "toy2d", 0),
+                          extra_tags={"reuse_key": key}):
             mlflow.log_artifact(str(bad), artifact_path="model")
         _newest_run_paths(world, capsys, tmp_path, marker, active.info.run_id)
 
